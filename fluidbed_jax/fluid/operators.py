@@ -1,0 +1,201 @@
+"""Second-order finite-difference operators on the staggered grid, with ghost layers.
+
+Every operator works on *padded* arrays: one ghost layer on each side of every axis, filled by
+:func:`pad_velocity` / :func:`pad_scalar` from the boundary conditions of :class:`~fluidbed_jax.grid.Grid`.
+With that, one slicing rule serves periodic and bounded axes alike:
+
+* a quantity on faces ``0 .. nf-1`` of an axis is read from padded indices ``1 .. nf``;
+* face ``i`` lies between cells ``i-1`` and ``i``, which are padded indices ``i`` and ``i+1``.
+
+Ghost rules (the ghost value ``g`` beside the boundary value ``b`` of the first interior point):
+
+==========================  ===========================  ==========================
+component along axis        wall / inflow                 outflow
+==========================  ===========================  ==========================
+tangential (cell-centred)   ``g = -b`` (zero at the face)  ``g = b`` (zero gradient)
+normal (on faces)           unused (boundary faces are set by the BC, not by the stencils)
+pressure (cell-centred)     ``g = b`` (Neumann)           ``g = -b`` (``p = 0`` on the face)
+==========================  ===========================  ==========================
+
+Fluxes are in divergence form (energy-conserving central scheme of Harlow & Welch 1965 /
+Morinishi et al. 1998 on uniform grids).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid
+
+
+def _take(x, axis, start, stop):
+    idx = [slice(None)] * x.ndim
+    idx[axis] = slice(start, stop)
+    return x[tuple(idx)]
+
+
+def _pad_axis(x, axis, lo_sign, hi_sign, periodic):
+    """One ghost layer on each side of ``axis``: wrap, or ``sign * edge value``."""
+    n = x.shape[axis]
+    if periodic:
+        lo, hi = _take(x, axis, n - 1, n), _take(x, axis, 0, 1)
+    else:
+        lo, hi = lo_sign * _take(x, axis, 0, 1), hi_sign * _take(x, axis, n - 1, n)
+    return jnp.concatenate([lo, x, hi], axis=axis)
+
+
+def _interior(x):
+    return x[1:-1, 1:-1, 1:-1]
+
+
+_TANGENTIAL_SIGN = {WALL: -1.0, INFLOW: -1.0, OUTFLOW: 1.0, PERIODIC: 1.0}
+_SCALAR_SIGN = {WALL: 1.0, INFLOW: 1.0, OUTFLOW: -1.0, PERIODIC: 1.0}
+
+
+def pad_velocity(u, c: int, grid: Grid):
+    """Pad velocity component ``c`` with the ghost layers its boundary conditions imply."""
+    for a in range(3):
+        lo, hi = grid.bc[a]
+        if a == c:
+            signs = (1.0, 1.0)  # unused values beside boundary faces
+        else:
+            signs = (_TANGENTIAL_SIGN[lo], _TANGENTIAL_SIGN[hi])
+        u = _pad_axis(u, a, *signs, periodic=grid.periodic(a))
+    return u
+
+
+def pad_scalar(p, grid: Grid):
+    """Pad a cell-centred pressure-like field: Neumann at walls/inflow, zero at outflow faces."""
+    for a in range(3):
+        lo, hi = grid.bc[a]
+        p = _pad_axis(p, a, _SCALAR_SIGN[lo], _SCALAR_SIGN[hi], periodic=grid.periodic(a))
+    return p
+
+
+def _inner(x, keep: int, start: int, stop: int):
+    """Slice ``[start:stop]`` along ``keep`` and ``[1:-1]`` along the other axes."""
+    idx = [slice(1, -1)] * 3
+    idx[keep] = slice(start, stop)
+    return x[tuple(idx)]
+
+
+def laplacian(P, grid: Grid):
+    """7-point Laplacian of a padded field, on its unpadded points."""
+    h = grid.spacing
+    centre = _interior(P)
+    out = 0.0
+    for a in range(3):
+        n = P.shape[a]
+        out = out + (_inner(P, a, 2, n) - 2.0 * centre + _inner(P, a, 0, n - 2)) / (h[a] * h[a])
+    return out
+
+
+def gradient(Pp, c: int, grid: Grid):
+    """Derivative along ``c`` of a padded cell-centred field, on the faces of component ``c``."""
+    nf = grid.n_faces(c)
+    return (_inner(Pp, c, 1, nf + 1) - _inner(Pp, c, 0, nf)) / grid.spacing[c]
+
+
+def divergence(vel, grid: Grid):
+    """Cell-centred divergence of unpadded face velocities ``(u, v, w)``."""
+    out = 0.0
+    for a, u in enumerate(vel):
+        if grid.periodic(a):
+            d = jnp.roll(u, -1, axis=a) - u
+        else:
+            n = u.shape[a]
+            d = _take(u, a, 1, n) - _take(u, a, 0, n - 1)
+        out = out + d / grid.spacing[a]
+    return out
+
+
+def convection(Ps, c: int, grid: Grid):
+    """Divergence-form convective term ``sum_a d(u_a u_c)/dx_a`` at the points of component ``c``.
+
+    Args:
+        Ps: the three padded velocity components.
+        c: the component whose momentum is convected.
+    Returns:
+        array of ``grid.component_shape(c)``, in m/s^2.
+    """
+    h = grid.spacing
+    Pc = Ps[c]
+    out = 0.0
+    for a in range(3):
+        if a == c:
+            n = Pc.shape[c]
+            m = 0.5 * (_inner(Pc, c, 1, n) + _inner(Pc, c, 0, n - 1))  # at cells -1 .. nf-1
+            flux = m * m
+            nf = flux.shape[c]
+            out = out + (_take(flux, c, 1, nf) - _take(flux, c, 0, nf - 1)) / h[c]
+        else:
+            na = grid.shape[a]
+            nfc = grid.n_faces(c)
+            Pa = Ps[a]
+            # u_a on a-faces 0..na, interpolated along c onto the c-points.
+            ua = _take(_take(Pa, a, 1, na + 2), c, 0, nfc) + _take(_take(Pa, a, 1, na + 2), c, 1, nfc + 1)
+            # u_c interpolated along a onto a-faces 0..na.
+            uc = _take(_take(Pc, c, 1, nfc + 1), a, 0, na + 1) + _take(_take(Pc, c, 1, nfc + 1), a, 1, na + 2)
+            b = 3 - a - c
+            ua = _take(ua, b, 1, ua.shape[b] - 1)
+            uc = _take(uc, b, 1, uc.shape[b] - 1)
+            flux = 0.25 * ua * uc
+            out = out + (_take(flux, a, 1, na + 1) - _take(flux, a, 0, na)) / h[a]
+    return out
+
+
+def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity):
+    """Set the boundary faces of component ``c`` (normal to bounded faces of axis ``c``).
+
+    wall: 0; inflow: ``inflow_velocity`` directed into the domain; outflow: zero normal gradient
+    (copy of the first interior face; the projection then corrects it to conserve mass).
+    """
+    if grid.periodic(c):
+        return u
+    n = u.shape[c]
+    for side, kind in enumerate(grid.bc[c]):
+        idx = 0 if side == 0 else n - 1
+        nb = 1 if side == 0 else n - 2
+        sl = [slice(None)] * 3
+        sl[c] = idx
+        sl = tuple(sl)
+        if kind == WALL:
+            u = u.at[sl].set(0.0)
+        elif kind == INFLOW:
+            sign = 1.0 if side == 0 else -1.0
+            u = u.at[sl].set(sign * inflow_velocity)
+        elif kind == OUTFLOW:
+            sn = [slice(None)] * 3
+            sn[c] = nb
+            u = u.at[sl].set(u[tuple(sn)])
+    return u
+
+
+def cell_centred(u, c: int, grid: Grid):
+    """Average a face component onto cell centres."""
+    if grid.periodic(c):
+        return 0.5 * (u + jnp.roll(u, -1, axis=c))
+    n = u.shape[c]
+    return 0.5 * (_take(u, c, 0, n - 1) + _take(u, c, 1, n))
+
+
+def boundary_flux(vel, grid: Grid):
+    """Net volume flux out of the domain through each bounded face, m^3/s.
+
+    Returns a dict ``face name -> outward flux`` (periodic faces are absent).
+    """
+    from ..grid import FACE_NAMES
+
+    out = {}
+    h = grid.spacing
+    for c in range(3):
+        if grid.periodic(c):
+            continue
+        area = h[(c + 1) % 3] * h[(c + 2) % 3]
+        u = vel[c]
+        n = u.shape[c]
+        lo = jnp.sum(_take(u, c, 0, 1)) * area
+        hi = jnp.sum(_take(u, c, n - 1, n)) * area
+        out[FACE_NAMES[2 * c]] = -lo
+        out[FACE_NAMES[2 * c + 1]] = hi
+    return out

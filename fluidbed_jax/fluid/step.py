@@ -1,0 +1,137 @@
+"""The fluid time step: a pure function ``(FluidState, FluidParams) -> FluidState``.
+
+Scheme (incremental pressure projection, Kim & Moin 1985 / van Kan 1986):
+
+1. explicit tendency ``H = -div(u u) + f`` (+ ``nu lap u`` for the explicit viscous scheme),
+   second-order Adams–Bashforth in time (forward Euler on the very first step);
+2. predictor ``u* = u^n + dt (AB2(H) - grad p^n / rho)`` (explicit), or, for ``"crank-nicolson"``,
+   ``(I - nu dt/2 L) du = dt (AB2(H) + nu L u^n - grad p^n / rho)``, ``u* = u^n + du`` (delta form:
+   steady boundary values make the increment homogeneous, so the direct solver applies);
+3. boundary faces set (wall 0, inflow U0, outflow zero-gradient), optional extra forcing hook
+   (the immersed boundary enters here in later modules);
+4. projection: ``L phi = rho div(u*) / dt``, ``u = u* - dt grad(phi) / rho``, ``p = p + phi``.
+   Divergence after projection is at round-off because the solver inverts exactly ``div grad``.
+
+Velocity is second order in space and time (measured in ``tests/test_taylor_green.py``); the
+pressure of the incremental scheme without rotational correction is first order in time near
+boundaries (Guermond, Minev & Shen 2006).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ..grid import Grid
+from . import operators as ops
+from .poisson import FastDiagSolver, PressureSolver, velocity_line_matrices
+
+VISCOUS_SCHEMES = ("explicit", "crank-nicolson")
+
+
+class FluidState(eqx.Module):
+    """Arrays only. ``vel`` and ``tendency`` are ``(u, v, w)`` on their faces (``Grid.component_shape``)."""
+
+    vel: tuple
+    p: jnp.ndarray  # Pa, cell centres
+    tendency: tuple  # previous explicit tendency H^{n-1} for Adams–Bashforth, m/s^2
+    time: jnp.ndarray  # s
+    step: jnp.ndarray  # int32
+
+
+class FluidParams(eqx.Module):
+    """Differentiable physical parameters (array leaves: changing them never recompiles)."""
+
+    density: jnp.ndarray = eqx.field(converter=jnp.asarray)  # kg/m^3
+    viscosity: jnp.ndarray = eqx.field(converter=jnp.asarray)  # dynamic, Pa s
+    dt: jnp.ndarray = eqx.field(converter=jnp.asarray)  # s
+    body_force: jnp.ndarray = eqx.field(converter=jnp.asarray)  # (3,), acceleration m/s^2 (= -dp/dx / rho)
+    inflow_velocity: jnp.ndarray = eqx.field(converter=jnp.asarray)  # m/s, into the domain
+
+
+def zero_state(grid: Grid, dtype) -> FluidState:
+    vel = tuple(jnp.zeros(grid.component_shape(c), dtype) for c in range(3))
+    return FluidState(
+        vel=vel,
+        p=jnp.zeros(grid.shape, dtype),
+        tendency=tuple(jnp.zeros_like(u) for u in vel),
+        time=jnp.zeros((), dtype),
+        step=jnp.zeros((), jnp.int32),
+    )
+
+
+def explicit_tendency(vel, params: FluidParams, grid: Grid, include_viscous: bool):
+    """``-div(u u) + f`` (+ ``nu lap u``) for each component, and the padded velocities."""
+    padded = tuple(ops.pad_velocity(vel[c], c, grid) for c in range(3))
+    nu = params.viscosity / params.density
+    H, lap = [], []
+    for c in range(3):
+        L = ops.laplacian(padded[c], grid)
+        h = -ops.convection(padded, c, grid) + params.body_force[c]
+        if include_viscous:
+            h = h + nu * L
+        H.append(h)
+        lap.append(L)
+    return tuple(H), tuple(lap)
+
+
+def project(vel, params: FluidParams, grid: Grid, solver: PressureSolver):
+    """Make ``vel`` discretely divergence-free. Returns the new velocity and the pressure increment."""
+    div = ops.divergence(vel, grid)
+    phi = solver(div * (params.density / params.dt))
+    Pphi = ops.pad_scalar(phi, grid)
+    scale = params.dt / params.density
+    vel = tuple(vel[c] - scale * ops.gradient(Pphi, c, grid) for c in range(3))
+    return vel, phi
+
+
+def make_fluid_step(
+    grid: Grid,
+    dtype,
+    *,
+    viscous: str = "explicit",
+    poisson: str = "dense",
+    forcing: Callable | None = None,
+):
+    """Build the step. ``grid``, ``dtype``, ``viscous``, ``poisson`` are static.
+
+    Args:
+        forcing: optional ``forcing(vel_star, params_dt) -> vel_star`` applied to the predicted
+            velocity before projection (the immersed-boundary hook).
+    Returns:
+        ``step(state, params) -> state``, pure and jit-able.
+    """
+    if viscous not in VISCOUS_SCHEMES:
+        raise ValueError(f"viscous scheme {viscous!r}; allowed: {VISCOUS_SCHEMES}")
+    solver = PressureSolver(grid, poisson, dtype)
+    helmholtz = None
+    if viscous == "crank-nicolson":
+        helmholtz = tuple(FastDiagSolver.from_matrices(velocity_line_matrices(grid, c), dtype) for c in range(3))
+
+    def step(state: FluidState, params: FluidParams) -> FluidState:
+        dt = params.dt
+        H, lap = explicit_tendency(state.vel, params, grid, include_viscous=helmholtz is None)
+        first = state.step == 0
+        a1 = jnp.where(first, 1.0, 1.5).astype(dtype)
+        a0 = jnp.where(first, 0.0, -0.5).astype(dtype)
+        Pp = ops.pad_scalar(state.p, grid)
+        nu = params.viscosity / params.density
+        vel = []
+        for c in range(3):
+            rhs = a1 * H[c] + a0 * state.tendency[c] - ops.gradient(Pp, c, grid) / params.density
+            if helmholtz is not None:
+                du = helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
+            else:
+                du = dt * rhs
+            vel.append(ops.apply_velocity_bc(state.vel[c] + du, c, grid, params.inflow_velocity))
+        vel = tuple(vel)
+        if forcing is not None:
+            vel = forcing(vel, params)
+        vel, phi = project(vel, params, grid, solver)
+        # time = step * dt (not a running sum, which drifts by ~1e-5 over 1e4 float32 steps).
+        step_next = state.step + 1
+        return FluidState(vel=vel, p=state.p + phi, tendency=H, time=step_next.astype(dtype) * dt, step=step_next)
+
+    return step
