@@ -1,0 +1,135 @@
+"""Bad input gets one clear message naming the key and what is allowed, exit status 2, no traceback."""
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fluidbed_jax.cli import main
+from fluidbed_jax.config import ConfigError, Config, from_dict, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+GOOD = {
+    "run": {"steps": 10, "dt": 1e-5},
+    "domain": {"size": [0.004, 0.003, 0.008], "cells": [8, 6, 16]},
+    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": 0.5},
+}
+
+
+def _with(section, key, value):
+    d = {k: dict(v) for k, v in GOOD.items()}
+    d.setdefault(section, {})[key] = value
+    return d
+
+
+BAD = [
+    # (config dict, words the message must contain)
+    (_with("run", "stepz", 10), ["run.stepz", "unknown key", "steps"]),
+    ({**GOOD, "fluids": {}}, ["[fluids]", "allowed sections"]),
+    (_with("run", "steps", "ten"), ["run.steps", "'ten'", "integer"]),
+    (_with("run", "steps", 0), ["run.steps", "> 0"]),
+    (_with("run", "dt", -1e-5), ["run.dt", "> 0"]),
+    (_with("fluid", "viscosity", 0.0), ["fluid.viscosity", "> 0"]),
+    (_with("fluid", "density", -1.2), ["fluid.density", "> 0"]),
+    (_with("domain", "size", [0.004, 0.0, 0.008]), ["domain.size", "> 0"]),
+    (_with("domain", "cells", [8, 6]), ["domain.cells", "list of 3"]),
+    (_with("domain", "cells", [8, 6.5, 16]), ["domain.cells[1]", "integer"]),
+    (_with("boundary", "x_lo", "slip"), ["boundary.x_lo", "'slip'", "periodic, wall, inflow, outflow"]),
+    (_with("boundary", "x_lo", "periodic"), ["boundary.x_lo", "periodic", "both faces"]),
+    (_with("boundary", "z_hi", "wall"), ["inflow", "outflow"]),
+    (_with("boundary", "inflow_velocity", 0.0), ["boundary.inflow_velocity", "> 0"]),
+    (_with("run", "dt", 1e-3), ["run.dt", "CFL", "allowed run.dt <="]),
+    (_with("fluid", "viscosity", 3e-3), ["run.dt", "viscous number", "crank-nicolson"]),
+    (_with("run", "precision", "float16"), ["run.precision", "'float32'", "'float64'"]),
+    (_with("numerics", "viscous", "implicit"), ["numerics.viscous", "'explicit'"]),
+    (_with("numerics", "poisson", "fft"), ["numerics.poisson", "periodic"]),
+    (_with("run", "output", "out.txt"), ["run.output", ".h5"]),
+    (_with("initial", "kind", "taylor-green"), ["taylor-green", "periodic"]),
+    (_with("fluid", "body_force", [0, 0, float("nan")]), ["fluid.body_force[2]", "finite"]),
+]
+
+
+@pytest.mark.parametrize("data,words", BAD, ids=[w[0] for _, w in BAD])
+def test_bad_config_message_and_exit_2(tmp_path, capsys, data, words):
+    with pytest.raises(ConfigError) as exc:
+        from_dict(data)
+    for w in words:
+        assert w in str(exc.value)
+    # Through the CLI: exit 2, one line on stderr, nothing written.
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(_toml(data))
+    out = tmp_path / "o.h5"
+    assert main(["run", str(cfg), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")
+    assert not out.exists()
+
+
+def _toml(d):
+    def val(v):
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        if isinstance(v, float) and v != v:
+            return "nan"
+        return repr(v)
+
+    lines = []
+    for sec, kv in d.items():
+        lines.append(f"[{sec}]")
+        lines += [f"{k} = {val(v)}" for k, v in kv.items()]
+    return "\n".join(lines) + "\n"
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    key=st.sampled_from([("run", "dt"), ("fluid", "viscosity"), ("fluid", "density"), ("run", "steps"), ("run", "chunk")]),
+    value=st.one_of(st.integers(max_value=0), st.floats(max_value=0.0, allow_nan=False)),
+)
+def test_non_positive_values_refused(key, value):
+    sec, k = key
+    if k in ("steps", "chunk") and isinstance(value, float):
+        value = int(value) if value > -1e18 else -1
+    with pytest.raises(ConfigError, match=rf"{sec}\.{k}"):
+        from_dict(_with(sec, k, value))
+
+
+def test_cli_entry_point_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run]\nsteps = = 3\n")
+    for args in (["run", str(bad)], ["run", str(tmp_path / "missing.toml")], ["plan", str(bad)], ["validate", "duct", "--aspect", "0.5"], ["validate", "nope"]):
+        p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", *args], capture_output=True, text=True, cwd=tmp_path)
+        assert p.returncode == 2, (args, p.stderr)
+        assert "Traceback" not in p.stderr and p.stderr.startswith("error:"), p.stderr
+
+
+def test_reference_config_documents_every_key():
+    text = (ROOT / "configs" / "reference.toml").read_text()
+    data = tomllib.loads(text)
+    defaults = Config().to_dict()
+    for sec, keys in defaults.items():
+        assert set(data[sec]) == set(keys), sec
+    for line in text.splitlines():
+        if "=" in line and not line.lstrip().startswith("#"):
+            assert "#" in line, f"undocumented: {line}"
+
+
+@pytest.mark.parametrize("name", ["demo", "duct", "reference"])
+def test_shipped_configs_load(name):
+    load_config(ROOT / "configs" / f"{name}.toml")
+
+
+def test_replace_dotted_keys_revalidates():
+    cfg = from_dict(GOOD)
+    c2 = cfg.replace({"fluid.viscosity": 3.6e-5, "run.name": "b"})
+    assert c2.fluid.viscosity == 3.6e-5 and c2.run.name == "b" and cfg.fluid.viscosity == 1.8e-5
+    with pytest.raises(ConfigError, match="fluid.viscosity"):
+        cfg.replace({"fluid.viscosity": -1.0})
+    with pytest.raises(ConfigError, match="section.key"):
+        cfg.replace({"viscosity": 1.0})

@@ -1,0 +1,89 @@
+"""The direct Poisson solver inverts exactly the discrete div-grad of the projection, for every
+boundary combination; projection leaves divergence at round-off."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fluidbed_jax.fluid import operators as ops
+from fluidbed_jax.fluid.poisson import FastDiagSolver, PressureSolver, velocity_line_matrices
+from fluidbed_jax.fluid.step import FluidParams, project
+from fluidbed_jax.grid import Grid
+
+P = ("periodic", "periodic")
+W = ("wall", "wall")
+BED = (W, W, ("inflow", "outflow"))
+CASES = {
+    "periodic": (P, P, P),
+    "duct": (P, W, W),
+    "closed": (W, W, W),
+    "bed": BED,
+    "outflow-both": (P, W, ("outflow", "outflow")),
+}
+
+
+def _grid(bc):
+    return Grid((8, 6, 10), (1.0, 0.75, 1.3), bc)
+
+
+@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("method", ["dense", "fft"])
+def test_poisson_inverts_div_grad(name, method):
+    g = _grid(CASES[name])
+    if method == "fft" and name != "periodic":
+        pytest.skip("fft is for all-periodic grids")
+    r = np.random.default_rng(1).standard_normal(g.shape)
+    if not g.has("outflow"):
+        r -= r.mean()  # compatibility: a Neumann/periodic problem needs zero-mean data
+    phi = PressureSolver(g, method, np.float64)(jnp.asarray(r))
+    Pp = ops.pad_scalar(phi, g)
+    dg = ops.divergence([ops.gradient(Pp, c, g) for c in range(3)], g)
+    np.testing.assert_allclose(np.asarray(dg), r, atol=1e-11 * np.abs(r).max() * max(g.shape) ** 2)
+    np.testing.assert_allclose(np.asarray(ops.laplacian(Pp, g)), r, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_projection_divergence_round_off(name, dtype):
+    """White-noise velocity (the worst case: every difference is as large as |u|/h).
+
+    Round-off bound: each dense transform sums n terms (n the axis length), so the pressure carries
+    O(n eps) relative error, and the divergence of its gradient about as much: |div| h / |u| <= 5 n eps.
+    """
+    tol = 5 * np.finfo(dtype).eps * max(_grid(CASES[name]).shape)
+    g = _grid(CASES[name])
+    rng = np.random.default_rng(2)
+    params = FluidParams(*(jnp.asarray(x, dtype) for x in (1.2, 1.8e-5, 1e-3, np.zeros(3), 0.5)))
+    vel = tuple(ops.apply_velocity_bc(jnp.asarray(rng.standard_normal(g.component_shape(c)), dtype), c, g, params.inflow_velocity) for c in range(3))
+    out, _ = project(vel, params, g, PressureSolver(g, "dense", dtype))
+    umax = max(float(jnp.max(jnp.abs(u))) for u in out)
+    rel = float(jnp.max(jnp.abs(ops.divergence(out, g)))) * min(g.spacing) / umax
+    assert rel < tol
+    flux = ops.boundary_flux(out, g)
+    assert abs(float(sum(flux.values()))) < tol * umax * g.size[0] * g.size[1]
+
+
+def test_helmholtz_matches_dense_inverse():
+    """(I - a L) du = r solved by the fast diagonalisation equals a dense linear solve."""
+    g = Grid((5, 4, 6), (1.0, 0.8, 1.2), BED)
+    for c in range(3):
+        mats = velocity_line_matrices(g, c)
+        n = [m.shape[0] for m in mats]
+        L = (np.kron(np.kron(mats[0], np.eye(n[1])), np.eye(n[2])) + np.kron(np.kron(np.eye(n[0]), mats[1]), np.eye(n[2]))
+             + np.kron(np.kron(np.eye(n[0]), np.eye(n[1])), mats[2]))
+        r = np.random.default_rng(c).standard_normal(n)
+        a = 0.013
+        x = FastDiagSolver.from_matrices(mats, np.float64).solve(jnp.asarray(r), 1.0, -a)
+        ref = np.linalg.solve(np.eye(L.shape[0]) - a * L, r.ravel()).reshape(n)
+        np.testing.assert_allclose(np.asarray(x), ref, rtol=1e-10, atol=1e-12)
+
+
+def test_laplacian_of_quadratic_exact_and_tangential_ghost_zero_at_wall():
+    """Central differences are exact for quadratics; the wall ghost puts tangential velocity 0 on the wall."""
+    g = Grid((4, 6, 8), (1.0, 1.0, 1.0), (P, W, W))
+    x, y, z = np.meshgrid(*g.component_coords(0), indexing="ij")
+    u = jnp.asarray(y * (1 - y) * z * (1 - z))  # vanishes on the walls y, z in {0, 1}
+    L = ops.laplacian(ops.pad_velocity(u, 0, g), g)
+    exact = -2 * z * (1 - z) - 2 * y * (1 - y)
+    interior = (slice(None), slice(1, -1), slice(1, -1))
+    np.testing.assert_allclose(np.asarray(L)[interior], exact[interior], atol=1e-12)

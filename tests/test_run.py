@@ -1,0 +1,146 @@
+"""Run driver, files, restart, failure handling, CLI and the sweep API."""
+
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import fluidbed_jax as fb
+from fluidbed_jax import simulate
+from fluidbed_jax.cli import main
+from fluidbed_jax.io import read_checkpoint
+
+BED = {
+    "run": {"name": "t", "steps": 40, "dt": 1e-4, "chunk": 10, "snapshot_every": 2, "precision": "float64"},
+    "domain": {"size": [0.004, 0.003, 0.008], "cells": [8, 6, 16]},
+    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": 0.5},
+}
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return fb.load_config(BED)
+
+
+def test_run_writes_schema(tmp_path, cfg):
+    res = fb.run(cfg, tmp_path / "a.h5")
+    with fb.open_run(res["path"]) as ds:
+        nx, ny, nz = cfg.domain.cells
+        assert ds["u"].dims == ("time", "xf", "y", "z") and ds["u"].shape[1:] == (nx + 1, ny, nz)
+        assert ds["v"].dims == ("time", "x", "yf", "z") and ds["v"].shape[1:] == (nx, ny + 1, nz)
+        assert ds["w"].dims == ("time", "x", "y", "zf") and ds["w"].shape[1:] == (nx, ny, nz + 1)
+        assert ds["p"].dims == ("time", "x", "y", "z")
+        # Snapshots at chunks 0, 2, 4 (every 2 chunks, the last always); diagnostics after every chunk.
+        np.testing.assert_array_equal(ds["step"], [0, 20, 40])
+        np.testing.assert_array_equal(ds["diag_step"], [0, 10, 20, 30, 40])
+        assert ds["diag_time"].dims == ("diag_time",)
+        assert fb.load_config(fb.run_config(ds)) == cfg  # the file reproduces its run
+        np.testing.assert_allclose(ds["x"], (np.arange(nx) + 0.5) * 0.004 / nx)
+        np.testing.assert_allclose(ds["zf"], np.arange(nz + 1) * 0.008 / nz)
+        assert float(ds["relative_divergence"][-1]) < 1e-12
+        assert float(ds["outflow_flux"][-1]) == pytest.approx(0.5 * 0.004 * 0.003, rel=1e-10)
+
+
+def test_restart_matches_uninterrupted_run(tmp_path, cfg):
+    full = fb.run(cfg, tmp_path / "full.h5")
+    half = fb.run(cfg.replace({"run.steps": 20}), tmp_path / "half.h5")
+    assert half["final_step"] == 20
+    cont = fb.run(cfg, restart=tmp_path / "half.h5")
+    assert cont["path"] == str(tmp_path / "half.h5") and cont["final_step"] == 40
+    a, _ = read_checkpoint(tmp_path / "full.h5")
+    b, _ = read_checkpoint(tmp_path / "half.h5")
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)  # same compiled chunks, same inputs: bitwise
+    with fb.open_run(tmp_path / "half.h5") as ds:
+        np.testing.assert_array_equal(ds["diag_step"], [0, 10, 20, 30, 40])
+
+
+def test_restart_refuses_changed_physics(tmp_path, cfg):
+    fb.run(cfg.replace({"run.steps": 10}), tmp_path / "r.h5")
+    with pytest.raises(fb.RunFileError, match="fluid.viscosity"):
+        fb.run(cfg.replace({"fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5")
+
+
+def test_existing_output_is_never_overwritten(tmp_path, cfg, capsys):
+    out = tmp_path / "x.h5"
+    out.write_bytes(b"precious")
+    with pytest.raises(fb.RunFileError, match="exists"):
+        fb.run(cfg, out)
+    assert out.read_bytes() == b"precious"
+
+
+def test_interrupted_run_keeps_finished_chunks(tmp_path, cfg, monkeypatch):
+    calls = {"n": 0}
+    real = simulate.compiled_chunk
+
+    def flaky(scene, n):
+        fn = real(scene, n)
+
+        def wrapped(s, p):
+            calls["n"] += 1
+            if calls["n"] == 3:
+                raise KeyboardInterrupt
+            return fn(s, p)
+
+        return wrapped
+
+    monkeypatch.setattr(simulate, "compiled_chunk", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        fb.run(cfg, tmp_path / "k.h5")
+    with fb.open_run(tmp_path / "k.h5") as ds:
+        np.testing.assert_array_equal(ds["diag_step"], [0, 10, 20])
+    arrays, _ = read_checkpoint(tmp_path / "k.h5")
+    assert int(arrays["step"]) == 20
+    monkeypatch.setattr(simulate, "compiled_chunk", real)
+    res = fb.run(cfg, restart=tmp_path / "k.h5")
+    assert res["final_step"] == 40
+
+
+def test_nan_stops_with_step_and_field(tmp_path, cfg):
+    scene = fb.scene_from_config(cfg)
+    params = fb.params_from_config(cfg, scene)
+    # An unphysical negative viscosity makes the explicit step blow up within a few chunks.
+    bad = fb.FluidParams(params.density, jnp.asarray(-0.05), params.dt, params.body_force, params.inflow_velocity)
+    with pytest.raises(fb.SimulationError) as exc:
+        fb.run(cfg.replace({"run.steps": 400}), tmp_path / "n.h5", params=bad)
+    msg = str(exc.value)
+    assert "at step" in msg and ("non-finite" in msg or "CFL" in msg)
+    arrays, _ = read_checkpoint(tmp_path / "n.h5")
+    assert all(np.all(np.isfinite(v)) for v in arrays.values())  # the last good checkpoint survives
+    with fb.open_run(tmp_path / "n.h5") as ds:
+        assert int(ds["diag_step"][-1]) == int(arrays["step"])
+
+
+def test_sweep_reuses_compiled_chunk(cfg):
+    """Changing array parameters (viscosity) does not retrace the chunk."""
+    scene = fb.scene_from_config(cfg)
+    state = fb.initial_state(cfg, scene)
+    fn = simulate.compiled_chunk(scene, 7)
+    before = fn._cache_size()
+    outs = []
+    for mu in (1.8e-5, 3.6e-5, 7.2e-5):
+        c = cfg.replace({"fluid.viscosity": mu})
+        outs.append(fb.advance(fb.scene_from_config(c), state, fb.params_from_config(c, scene), 7, chunk=7))
+    assert fn._cache_size() - before <= 1
+    assert not np.allclose(outs[0].vel[0], outs[2].vel[0])
+
+
+def test_cli_run_plan_validate(tmp_path, capsys):
+    cfgfile = tmp_path / "bed.toml"
+    lines = []
+    for sec, kv in BED.items():
+        lines.append(f"[{sec}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in kv.items()]
+    cfgfile.write_text("\n".join(lines) + "\n")
+    assert main(["run", str(cfgfile), "--out", str(tmp_path / "c.h5"), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "40 steps" in out and (tmp_path / "c.png").exists()
+    assert main(["run", str(cfgfile), "--out", str(tmp_path / "c.h5"), "--no-progress"]) == 2
+    assert main(["plan", str(cfgfile), "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["n_cells"] == 8 * 6 * 16 and plan["fits_80GB_gpu"]
+    assert main(["validate", "duct", "--aspect", "0", "--n", "8", "--json"]) == 0
+    v = json.loads(capsys.readouterr().out)
+    assert set(v) == {"case", "params", "measured", "reference", "error", "wall_s"}
+    assert v["measured"]["mean_velocity_ratio"] == pytest.approx(1 + 2 / 64, rel=1e-8)
