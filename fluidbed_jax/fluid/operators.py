@@ -24,6 +24,7 @@ Morinishi et al. 1998 on uniform grids).
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid
 
@@ -34,14 +35,43 @@ def _take(x, axis, start, stop):
     return x[tuple(idx)]
 
 
-def _pad_axis(x, axis, lo_sign, hi_sign, periodic):
-    """One ghost layer on each side of ``axis``: wrap, or ``sign * edge value``."""
-    n = x.shape[axis]
-    if periodic:
-        lo, hi = _take(x, axis, n - 1, n), _take(x, axis, 0, 1)
-    else:
-        lo, hi = lo_sign * _take(x, axis, 0, 1), hi_sign * _take(x, axis, n - 1, n)
-    return jnp.concatenate([lo, x, hi], axis=axis)
+def _pad(x, signs, grid: Grid):
+    """One ghost layer on every side: ``sign * edge value`` along bounded axes, wrap along periodic ones.
+
+    Built as one edge-pad times per-axis sign vectors, then the periodic ghost planes overwritten in
+    place; on XLA:CPU this is ~5x faster than concatenating ghost planes (benchmarks/RESULTS.md).
+    Ghost corners are consistent with padding the axes one after another.
+    """
+    P = jnp.pad(x, 1, mode="edge")
+    for a in range(3):
+        if grid.periodic(a):
+            continue
+        lo, hi = signs[a]
+        if lo == 1.0 and hi == 1.0:
+            continue
+        m = np.ones(x.shape[a] + 2, dtype=np.dtype(x.dtype))
+        m[0], m[-1] = lo, hi
+        shape = [1, 1, 1]
+        shape[a] = -1
+        P = P * m.reshape(shape)
+    for a in range(3):
+        if grid.periodic(a):
+            n = x.shape[a]
+            P = _set_plane(P, a, 0, _plane(P, a, n))
+            P = _set_plane(P, a, n + 1, _plane(P, a, 1))
+    return P
+
+
+def _plane(P, a, i):
+    idx = [slice(None)] * 3
+    idx[a] = slice(i, i + 1)
+    return P[tuple(idx)]
+
+
+def _set_plane(P, a, i, value):
+    idx = [slice(None)] * 3
+    idx[a] = slice(i, i + 1)
+    return P.at[tuple(idx)].set(value)
 
 
 def _interior(x):
@@ -54,22 +84,18 @@ _SCALAR_SIGN = {WALL: 1.0, INFLOW: 1.0, OUTFLOW: -1.0, PERIODIC: 1.0}
 
 def pad_velocity(u, c: int, grid: Grid):
     """Pad velocity component ``c`` with the ghost layers its boundary conditions imply."""
+    signs = []
     for a in range(3):
         lo, hi = grid.bc[a]
-        if a == c:
-            signs = (1.0, 1.0)  # unused values beside boundary faces
-        else:
-            signs = (_TANGENTIAL_SIGN[lo], _TANGENTIAL_SIGN[hi])
-        u = _pad_axis(u, a, *signs, periodic=grid.periodic(a))
-    return u
+        # Along the component's own bounded axis the ghosts lie beside boundary faces, whose values
+        # the BC sets: the stencils' results there are discarded, so the ghost value is irrelevant.
+        signs.append((1.0, 1.0) if a == c else (_TANGENTIAL_SIGN[lo], _TANGENTIAL_SIGN[hi]))
+    return _pad(u, signs, grid)
 
 
 def pad_scalar(p, grid: Grid):
     """Pad a cell-centred pressure-like field: Neumann at walls/inflow, zero at outflow faces."""
-    for a in range(3):
-        lo, hi = grid.bc[a]
-        p = _pad_axis(p, a, _SCALAR_SIGN[lo], _SCALAR_SIGN[hi], periodic=grid.periodic(a))
-    return p
+    return _pad(p, [(_SCALAR_SIGN[lo], _SCALAR_SIGN[hi]) for lo, hi in grid.bc], grid)
 
 
 def _inner(x, keep: int, start: int, stop: int):

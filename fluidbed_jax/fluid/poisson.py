@@ -93,9 +93,16 @@ def velocity_line_matrices(grid: Grid, c: int) -> list[np.ndarray]:
     return mats
 
 
-def _apply(Q, x, axis):
-    # Contract Q's second index with ``axis`` of x, result keeps the axis order.
-    return jnp.moveaxis(jnp.tensordot(Q, x, axes=((1,), (axis,))), 0, axis)
+def _transform(Q0, Q1, Q2, x):
+    """``x_ijk -> sum Q0_ia Q1_jb Q2_kc x_abc`` as three plain matmuls without transposes of ``x``.
+
+    (axis 0: one (n0, n0) @ (n0, n1 n2) matmul; axis 1: a batched matmul over axis 0; axis 2:
+    (n0 n1, n2) @ (n2, n2)). About 2x faster on XLA:CPU than tensordot + moveaxis.
+    """
+    n0, n1, n2 = x.shape
+    x = (Q0 @ x.reshape(n0, n1 * n2)).reshape(n0, n1, n2)
+    x = jnp.matmul(Q1[None], x)
+    return (x.reshape(n0 * n1, n2) @ Q2.T).reshape(n0, n1, n2)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -123,14 +130,10 @@ class FastDiagSolver:
         return lx[:, None, None] + ly[None, :, None] + lz[None, None, :]
 
     def forward(self, r):
-        for a in range(3):
-            r = _apply(self.Q[a].T, r, a)
-        return r
+        return _transform(self.Q[0].T, self.Q[1].T, self.Q[2].T, r)
 
     def inverse(self, r):
-        for a in range(3):
-            r = _apply(self.Q[a], r, a)
-        return r
+        return _transform(self.Q[0], self.Q[1], self.Q[2], r)
 
     def solve(self, r, alpha, beta):
         lam = jnp.asarray(self.eigenvalue_sum(), dtype=r.dtype)

@@ -1,0 +1,124 @@
+"""Fluid step speed: compile time and steady ns/cell/step, ours (paper boundaries) vs jax-cfd (periodic).
+
+    python benchmarks/fluid_step.py [--grids 64,64,64 128,128,128 96,36,272] [--repeats 5] [--steps 4]
+
+Prints a markdown table and writes benchmarks/results/fluid_step.json. Ours: walls on four sides,
+uniform inflow at the bottom, constant-pressure outflow at the top (the paper's box), explicit AB2
+step (plus Crank–Nicolson and the all-periodic FFT variant for the scheme choices). jax-cfd:
+``semi_implicit_navier_stokes`` with its defaults (van Leer advection, forward Euler, fast-diagonal
+pressure), periodic, in the same process. Times are medians over ``repeats`` calls of a
+``lax.scan`` of ``steps`` steps, divided by ``steps``.
+"""
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import copy_bandwidth, time_jitted  # noqa: E402
+
+from fluidbed_jax.fluid.poisson import PressureSolver  # noqa: E402
+from fluidbed_jax.fluid.step import FluidParams, make_fluid_step, zero_state  # noqa: E402
+from fluidbed_jax.grid import Grid  # noqa: E402
+
+BED_BC = (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow"))
+PER_BC = (("periodic", "periodic"),) * 3
+
+
+def ours(shape, dtype, bc, viscous, poisson, steps, repeats):
+    h = 1.0 / 6500  # the paper's d/6.5 spacing, m
+    g = Grid(shape, tuple(n * h for n in shape), bc)
+    step = make_fluid_step(g, dtype, viscous=viscous, poisson=poisson)
+    params = FluidParams(*(jnp.asarray(x, dtype) for x in (1.2, 1.8e-5, 1e-5, np.zeros(3), 0.5 if g.has("inflow") else 0.0)))
+    rng = np.random.default_rng(0)
+    st = zero_state(g, dtype)
+    st = type(st)(vel=tuple(jnp.asarray(0.1 * rng.standard_normal(u.shape), dtype) for u in st.vel), p=st.p,
+                  tendency=st.tendency, time=st.time, step=st.step)
+    fn = jax.jit(lambda s, p: jax.lax.scan(lambda s, _: (step(s, p), None), s, None, length=steps)[0])
+    c, t, _ = time_jitted(fn, st, params, repeats=repeats)
+    return c, t / steps
+
+
+def poisson_only(shape, dtype, bc, method, repeats):
+    g = Grid(shape, tuple(float(n) for n in shape), bc)
+    s = PressureSolver(g, method, dtype)
+    r = jnp.asarray(np.random.default_rng(0).standard_normal(shape), dtype)
+    c, t, _ = time_jitted(jax.jit(s.__call__), r, repeats=repeats)
+    return t
+
+
+def jax_cfd(shape, dtype, steps, repeats):
+    import jax_cfd.base as cfd
+
+    grid = cfd.grids.Grid(shape, domain=tuple((0.0, 2 * np.pi) for _ in shape))
+    bc = cfd.boundaries.periodic_boundary_conditions(3)
+    rng = np.random.default_rng(0)
+    v0 = tuple(
+        cfd.grids.GridVariable(cfd.grids.GridArray(jnp.asarray(0.1 * rng.standard_normal(shape), dtype), off, grid), bc)
+        for off in grid.cell_faces
+    )
+    dt = 1e-3
+    step = cfd.equations.semi_implicit_navier_stokes(density=1.0, viscosity=1e-3, dt=dt, grid=grid)
+    fn = jax.jit(cfd.funcutils.repeated(step, steps))
+    c, t, _ = time_jitted(fn, v0, repeats=repeats)
+    return c, t / steps
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--grids", nargs="+", default=["64,64,64", "128,128,128", "96,36,272"])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "fluid_step.json"))
+    args = ap.parse_args()
+    rows = []
+    for gs in args.grids:
+        shape = tuple(int(x) for x in gs.split(","))
+        n = int(np.prod(shape))
+        for dname, dtype in (("float32", jnp.float32), ("float64", jnp.float64)):
+            row = {"grid": "x".join(map(str, shape)), "precision": dname, "cells": n}
+            bw = copy_bandwidth(shape, dtype)
+            row["copy_GBps"] = bw / 1e9
+            c, t = ours(shape, dtype, BED_BC, "explicit", "dense", args.steps, args.repeats)
+            row.update(ours_compile_s=c, ours_ns=t / n * 1e9, ours_ms=t * 1e3)
+            c, t = ours(shape, dtype, BED_BC, "crank-nicolson", "dense", args.steps, args.repeats)
+            row.update(ours_cn_ns=t / n * 1e9)
+            c, t = ours(shape, dtype, PER_BC, "explicit", "fft", args.steps, args.repeats)
+            row.update(ours_periodic_fft_ns=t / n * 1e9)
+            row["poisson_dense_bed_ms"] = poisson_only(shape, dtype, BED_BC, "dense", args.repeats) * 1e3
+            row["poisson_dense_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "dense", args.repeats) * 1e3
+            row["poisson_fft_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "fft", args.repeats) * 1e3
+            c, t = jax_cfd(shape, dtype, args.steps, args.repeats)
+            row.update(jaxcfd_compile_s=c, jaxcfd_ns=t / n * 1e9, jaxcfd_ms=t * 1e3)
+            row["speedup_vs_jaxcfd"] = row["jaxcfd_ns"] / row["ours_ns"]
+            # Bandwidth bound: the state (u, v, w, p and three AB2 tendencies) read once and written once.
+            itemsize = np.dtype(dname).itemsize
+            bytes_cell = 14 * itemsize
+            row["bound_ns"] = bytes_cell / bw * 1e9
+            row["ratio_to_bound"] = row["ours_ns"] / row["bound_ns"]
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"jax": jax.__version__, "cpus": os.cpu_count(), "rows": rows}, indent=1))
+    print()
+    print("| grid | precision | ours compile s | ours ns/cell/step (ms/step) | CN ns/cell | periodic+FFT ns/cell | jax-cfd ns/cell/step (ms) | jax-cfd compile s | speed-up | Poisson dense bed / dense per / FFT per (ms) | copy GB/s | bound ns/cell | ours / bound |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['grid']} | {r['precision']} | {r['ours_compile_s']:.2f} | {r['ours_ns']:.1f} ({r['ours_ms']:.1f}) | {r['ours_cn_ns']:.1f} | "
+            f"{r['ours_periodic_fft_ns']:.1f} | {r['jaxcfd_ns']:.1f} ({r['jaxcfd_ms']:.1f}) | {r['jaxcfd_compile_s']:.2f} | "
+            f"{r['speedup_vs_jaxcfd']:.2f}x | {r['poisson_dense_bed_ms']:.1f} / {r['poisson_dense_periodic_ms']:.1f} / {r['poisson_fft_periodic_ms']:.1f} | "
+            f"{r['copy_GBps']:.1f} | {r['bound_ns']:.2f} | {r['ratio_to_bound']:.1f} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
