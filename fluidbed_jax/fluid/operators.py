@@ -135,39 +135,55 @@ def divergence(vel, grid: Grid):
     return out
 
 
-def convection(Ps, c: int, grid: Grid):
-    """Divergence-form convective term ``sum_a d(u_a u_c)/dx_a`` at the points of component ``c``.
+def _edge_flux(Ps, a: int, c: int, grid: Grid):
+    """``u_a u_c`` on the edges between a-faces and c-faces (a != c), centred along the third axis.
+
+    Shape: ``n_a + 1`` along ``a`` and ``n_c + 1`` along ``c`` (faces 0..n; along a periodic axis face
+    n is face 0 again), ``n_b`` along ``b``. Both momentum components use the same edge product, so it
+    is computed once per pair.
+    """
+    na, nc = grid.shape[a], grid.shape[c]
+    Pa, Pc = Ps[a], Ps[c]
+    b = 3 - a - c
+    Pa = _take(_take(Pa, a, 1, na + 2), b, 1, grid.shape[b] + 1)
+    Pc = _take(_take(Pc, c, 1, nc + 2), b, 1, grid.shape[b] + 1)
+    ua = _take(Pa, c, 0, nc + 1) + _take(Pa, c, 1, nc + 2)  # u_a interpolated along c onto c-faces
+    uc = _take(Pc, a, 0, na + 1) + _take(Pc, a, 1, na + 2)  # u_c interpolated along a onto a-faces
+    return 0.25 * ua * uc
+
+
+def convection_all(Ps, grid: Grid):
+    """Divergence-form convective terms ``sum_a d(u_a u_c)/dx_a`` of all three components.
 
     Args:
         Ps: the three padded velocity components.
-        c: the component whose momentum is convected.
     Returns:
-        array of ``grid.component_shape(c)``, in m/s^2.
+        tuple of arrays of ``grid.component_shape(c)``, in m/s^2.
     """
     h = grid.spacing
-    Pc = Ps[c]
-    out = 0.0
-    for a in range(3):
-        if a == c:
-            n = Pc.shape[c]
-            m = 0.5 * (_inner(Pc, c, 1, n) + _inner(Pc, c, 0, n - 1))  # at cells -1 .. nf-1
-            flux = m * m
-            nf = flux.shape[c]
-            out = out + (_take(flux, c, 1, nf) - _take(flux, c, 0, nf - 1)) / h[c]
-        else:
-            na = grid.shape[a]
-            nfc = grid.n_faces(c)
-            Pa = Ps[a]
-            # u_a on a-faces 0..na, interpolated along c onto the c-points.
-            ua = _take(_take(Pa, a, 1, na + 2), c, 0, nfc) + _take(_take(Pa, a, 1, na + 2), c, 1, nfc + 1)
-            # u_c interpolated along a onto a-faces 0..na.
-            uc = _take(_take(Pc, c, 1, nfc + 1), a, 0, na + 1) + _take(_take(Pc, c, 1, nfc + 1), a, 1, na + 2)
-            b = 3 - a - c
-            ua = _take(ua, b, 1, ua.shape[b] - 1)
-            uc = _take(uc, b, 1, uc.shape[b] - 1)
-            flux = 0.25 * ua * uc
-            out = out + (_take(flux, a, 1, na + 1) - _take(flux, a, 0, na)) / h[a]
-    return out
+    out = []
+    for c in range(3):
+        Pc = Ps[c]
+        n = Pc.shape[c]
+        m = 0.5 * (_inner(Pc, c, 1, n) + _inner(Pc, c, 0, n - 1))  # u_c at cells -1 .. nf-1
+        flux = m * m
+        nf = flux.shape[c]
+        out.append((_take(flux, c, 1, nf) - _take(flux, c, 0, nf - 1)) / h[c])
+    for a, c in ((0, 1), (0, 2), (1, 2)):
+        E = _edge_flux(Ps, a, c, grid)
+        na, nc = grid.shape[a], grid.shape[c]
+        # c-momentum through a-faces: difference along a, at the c-points along c.
+        Ec = _take(E, c, 0, grid.n_faces(c))
+        out[c] = out[c] + (_take(Ec, a, 1, na + 1) - _take(Ec, a, 0, na)) / h[a]
+        # a-momentum through c-faces: difference along c, at the a-points along a.
+        Ea = _take(E, a, 0, grid.n_faces(a))
+        out[a] = out[a] + (_take(Ea, c, 1, nc + 1) - _take(Ea, c, 0, nc)) / h[c]
+    return tuple(out)
+
+
+def convection(Ps, c: int, grid: Grid):
+    """Convective term of component ``c`` alone (see :func:`convection_all`)."""
+    return convection_all(Ps, grid)[c]
 
 
 def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity):

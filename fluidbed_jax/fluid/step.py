@@ -66,10 +66,11 @@ def explicit_tendency(vel, params: FluidParams, grid: Grid, include_viscous: boo
     """``-div(u u) + f`` (+ ``nu lap u``) for each component, and the padded velocities."""
     padded = tuple(ops.pad_velocity(vel[c], c, grid) for c in range(3))
     nu = params.viscosity / params.density
+    conv = ops.convection_all(padded, grid)
     H, lap = [], []
     for c in range(3):
         L = ops.laplacian(padded[c], grid)
-        h = -ops.convection(padded, c, grid) + params.body_force[c]
+        h = -conv[c] + params.body_force[c]
         if include_viscous:
             h = h + nu * L
         H.append(h)
