@@ -95,7 +95,7 @@ def _cmd_plan(args) -> int:
     return 0
 
 
-def _cmd_validate(args, case_options) -> int:
+def _cmd_validate(args) -> int:
     from .cases import CASES
 
     fn, options = CASES[args.case]
@@ -151,7 +151,7 @@ def main(argv=None) -> int:
         return _cmd_run(args)
     if args.command == "plan":
         return _cmd_plan(args)
-    return _cmd_validate(args, None)
+    return _cmd_validate(args)
 
 
 if __name__ == "__main__":  # pragma: no cover

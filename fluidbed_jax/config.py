@@ -18,7 +18,7 @@ import typing
 from pathlib import Path
 from typing import Literal
 
-from .grid import BC_KINDS, FACE_NAMES, INFLOW, OUTFLOW, PERIODIC, WALL
+from .grid import BC_KINDS, FACE_NAMES, INFLOW, OUTFLOW, PERIODIC
 
 
 class ConfigError(ValueError):

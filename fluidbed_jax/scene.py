@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -32,6 +33,9 @@ class Scene:
 
 
 def scene_from_config(cfg: Config) -> Scene:
+    if cfg.run.precision == "float64" and not jax.config.jax_enable_x64:
+        # float64 arrays need JAX's x64 mode; without it jnp silently makes float32.
+        jax.config.update("jax_enable_x64", True)
     grid = Grid(tuple(cfg.domain.cells), tuple(cfg.domain.size), cfg.bc)
     poisson = cfg.numerics.poisson
     if poisson == "auto":

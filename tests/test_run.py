@@ -144,3 +144,20 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     v = json.loads(capsys.readouterr().out)
     assert set(v) == {"case", "params", "measured", "reference", "error", "wall_s"}
     assert v["measured"]["mean_velocity_ratio"] == pytest.approx(1 + 2 / 64, rel=1e-8)
+
+
+def test_float64_config_runs_in_float64_without_x64_preset(tmp_path):
+    """A fresh process (JAX x64 off by default) honours run.precision = "float64"."""
+    import subprocess
+    import sys
+
+    code = (
+        "import fluidbed_jax as fb;"
+        "cfg = fb.load_config('configs/duct.toml').replace({'run.steps': 4, 'run.chunk': 2});"
+        f"r = fb.run(cfg, {str(tmp_path / 'd.h5')!r});"
+        "print(r['state'].vel[0].dtype)"
+    )
+    root = __import__("pathlib").Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, env={**__import__("os").environ, "JAX_ENABLE_X64": "0"})
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "float64"
