@@ -26,12 +26,9 @@ def _grid(bc):
     return Grid((8, 6, 10), (1.0, 0.75, 1.3), bc)
 
 
-@pytest.mark.parametrize("name", CASES)
-@pytest.mark.parametrize("method", ["dense", "fft"])
+@pytest.mark.parametrize("name,method", [(n, "dense") for n in CASES] + [("periodic", "fft")])
 def test_poisson_inverts_div_grad(name, method):
     g = _grid(CASES[name])
-    if method == "fft" and name != "periodic":
-        pytest.skip("fft is for all-periodic grids")
     r = np.random.default_rng(1).standard_normal(g.shape)
     if not g.has("outflow"):
         r -= r.mean()  # compatibility: a Neumann/periodic problem needs zero-mean data
