@@ -214,8 +214,7 @@ def run(
     if start_step > total:
         raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {total}")
 
-    def record(state, chunk_index, final):
-        d = {k: float(v) for k, v in diag_fn(state, params).items()}
+    def record(state, chunk_index, final, d):
         t, s = float(state.time), int(state.step)
         io.append_diagnostics(path, t, s, d)
         every = cfg.run.snapshot_every
@@ -224,10 +223,9 @@ def run(
         io.write_checkpoint(path, state_arrays(state))
         return d
 
+    diags = {k: float(v) for k, v in diag_fn(state, params).items()}
     if restart is None:
-        diags = record(state, 0, total == 0)
-    else:
-        diags = {k: float(v) for k, v in diag_fn(state, params).items()}
+        record(state, 0, total == 0, diags)
     bar = _Progress(total, start_step, progress)
     t0 = _time.perf_counter()
     compile_s = 0.0
@@ -255,9 +253,9 @@ def run(
                     f"{d['max_velocity']:.3g} m/s): the time step is unstable for this flow; reduce run.dt. "
                     f"The run file keeps everything up to step {int(state.step)}"
                 )
-            state = new
+            state, diags = new, d
             chunk_index += 1
-            diags = record(state, chunk_index, int(state.step) >= total)
+            record(state, chunk_index, int(state.step) >= total, diags)
             bar.update(n, diags)
     finally:
         bar.close()

@@ -26,7 +26,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid
+from ..grid import FACE_NAMES, INFLOW, OUTFLOW, PERIODIC, WALL, Grid
 
 
 def _take(x, axis, start, stop):
@@ -181,11 +181,6 @@ def convection_all(Ps, grid: Grid):
     return tuple(out)
 
 
-def convection(Ps, c: int, grid: Grid):
-    """Convective term of component ``c`` alone (see :func:`convection_all`)."""
-    return convection_all(Ps, grid)[c]
-
-
 def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity):
     """Set the boundary faces of component ``c`` (normal to bounded faces of axis ``c``).
 
@@ -226,8 +221,6 @@ def boundary_flux(vel, grid: Grid):
 
     Returns a dict ``face name -> outward flux`` (periodic faces are absent).
     """
-    from ..grid import FACE_NAMES
-
     out = {}
     h = grid.spacing
     for c in range(3):
