@@ -39,7 +39,7 @@ def _pad(x, signs, grid: Grid):
     """One ghost layer on every side: ``sign * edge value`` along bounded axes, wrap along periodic ones.
 
     Built as one edge-pad times per-axis sign vectors, then the periodic ghost planes overwritten in
-    place; on XLA:CPU this is ~5x faster than concatenating ghost planes (benchmarks/RESULTS.md).
+    place; on XLA:CPU a padded Laplacian takes 2.7 ms instead of 22 ms at 128^3 (benchmarks/RESULTS.md).
     Ghost corners are consistent with padding the axes one after another.
     """
     P = jnp.pad(x, 1, mode="edge")
