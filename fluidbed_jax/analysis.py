@@ -120,6 +120,71 @@ def analyze_snapshot(vel, p, pos, pvel, force, cfg, *, cell_diameters=3.0, closu
     return out
 
 
+BED_SERIES = ("bed_height_mean", "bed_height_99", "bed_porosity", "pressure_drop", "particle_mean_force_z",
+              "granular_temperature")
+
+
+def dominant_period(t, x):
+    """The strongest oscillation of a uniformly sampled series ``x(t)``: ``(period_s, rms)``.
+
+    The series is detrended (least-squares line) and Hann-windowed; the period is that of the
+    periodogram peak (the zero frequency excluded), refined by a parabola through the log power of the
+    peak bin and its two neighbours (for a pure tone the bias is below ~2 % of one bin, ``1/T``).
+    It needs at least ~3 periods in the series (the window and the detrending take out the lowest
+    bins). ``rms`` is the standard deviation of the detrended series. Returns ``(nan, rms)`` for fewer than
+    8 samples or a constant series.
+    """
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    n = len(t)
+    if n < 8:
+        return math.nan, float(np.std(x)) if n else math.nan
+    dt = (t[-1] - t[0]) / (n - 1)
+    r = x - np.polyval(np.polyfit(t, x, 1), t)
+    rms = float(np.std(r))
+    if rms == 0.0:
+        return math.nan, 0.0
+    power = np.abs(np.fft.rfft(r * np.hanning(n))) ** 2
+    k = 1 + int(np.argmax(power[1:]))
+    shift = 0.0
+    if 1 < k < len(power) - 1:
+        a, b, c = np.log(power[k - 1 : k + 2] + 1e-300)
+        den = a - 2 * b + c
+        shift = 0.5 * (a - c) / den if den < 0 else 0.0
+    return float(n * dt / (k + shift)), rms
+
+
+def bed_statistics(run_path, *, t_start=0.0) -> dict:
+    """Time statistics of a bed run's diagnostics from ``t_start`` on: mean and standard deviation of
+    each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
+    also as fractions of the bed's buoyant weight, and the period and rms amplitude of the bed-height
+    oscillation (:func:`dominant_period` of ``bed_height_mean``)."""
+    with open_run(run_path) as ds:
+        if "bed_height_mean" not in ds:
+            raise RunFileError(f"run file {str(run_path)!r}: has no bed diagnostics (not a particle run)")
+        cfg = load_config(run_config(ds))
+        t = ds["diag_time"].values
+        sel = t >= t_start
+        if np.count_nonzero(sel) < 2:
+            raise RunFileError(f"run file {str(run_path)!r}: fewer than 2 diagnostics at t >= {t_start} s (last t = {t[-1]:.4g} s)")
+        series = {k: ds[k].values[sel] for k in BED_SERIES if k in ds}
+        t = t[sel]
+    pt = cfg.particles
+    vp = math.pi * pt.diameter**3 / 6.0
+    g = abs(pt.gravity[2])
+    weight = (pt.density - cfg.fluid.density) * vp * g  # buoyant weight of one particle (N)
+    area = cfg.domain.size[0] * cfg.domain.size[1]
+    out = {"t_start": float(t[0]), "t_end": float(t[-1]), "samples": int(len(t)),
+           "mean": {k: float(np.mean(v)) for k, v in series.items()},
+           "std": {k: float(np.std(v)) for k, v in series.items()}}
+    if "pressure_drop" in series:
+        out["pressure_drop_over_weight"] = out["mean"]["pressure_drop"] / (pt.count * weight / area)
+    out["force_z_over_weight"] = out["mean"]["particle_mean_force_z"] / weight
+    period, rms = dominant_period(t, series["bed_height_mean"])
+    out["bed_height_period_s"] = period
+    out["bed_height_rms"] = rms
+    return out
+
+
 def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None, filters=FILTERS,
             solid_method="subsample") -> tuple[xr.Dataset, dict]:
     """Analyze the snapshots of a bed run with ``time >= t_start`` (every ``every``-th).
@@ -167,7 +232,9 @@ def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None
     out.attrs.update(run=str(run_path), coarse_cells=json.dumps(list(cshape)), cell_diameters=cell_diameters,
                      convention="F_dem = 3 pi mu d eps F_A(eps, Re) (u - v) - V_p grad P; F_dns = IB + inner-fluid force - rho_f V_p g")
     ds.close()
-    return out, summarize(out)
+    summary = summarize(out)
+    summary["bed"] = bed_statistics(run_path, t_start=t_start)
+    return out, summary
 
 
 def summarize(a: xr.Dataset) -> dict:

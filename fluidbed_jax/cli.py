@@ -156,6 +156,13 @@ def _cmd_analyze(args) -> int:
     else:
         print(f"a-priori test of {args.run}: {summary['snapshots']} snapshots x {summary['particles']} particles, "
               f"coarse cells {summary['coarse_cells']}")
+        b = summary["bed"]
+        m, sd = b["mean"], b["std"]
+        print(f"  bed, t = {b['t_start']:.3f}..{b['t_end']:.3f} s ({b['samples']} samples): 2<z> = "
+              f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm, 99 % height "
+              f"{1e3 * m['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, dp/weight "
+              f"{b.get('pressure_drop_over_weight', float('nan')):.3f}, <F_z>/weight {b['force_z_over_weight']:.3f}, "
+              f"height oscillation period {b['bed_height_period_s']:.3g} s (rms {1e3 * b['bed_height_rms']:.2f} mm)")
         for key, r in summary["ratio"].items():
             q = r["per_particle_quartiles"]
             print(f"  {key:>24}: <F_DEM,z>/<F_DNS,z> = {r['mean_ratio']:.3f}  (per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")

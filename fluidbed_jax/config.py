@@ -81,6 +81,7 @@ class ParticlesSection:
     positions_file: str = ""
     region: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     lattice_spacing: float = 1.15
+    expand: float = 1.0
     seed: int = 0
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
@@ -319,6 +320,8 @@ def _check_particles(cfg: Config) -> None:
             raise ConfigError(
                 f"particles.density = {pt.density:g}: free spheres need rho_p / rho_f > 1.2 (rigid-body inner-fluid estimate)"
             )
+    if not 1.0 <= pt.expand <= 4.0:
+        raise ConfigError(f"particles.expand = {pt.expand}: must be in [1, 4] (1 = the initial bed as placed)")
     if not 0.0 <= ib.retraction <= 1.0:
         raise ConfigError(f"ib.retraction = {ib.retraction}: must be in [0, 1] grid spacings")
     if not 1 <= ib.iterations <= 20:

@@ -13,12 +13,17 @@ inner fluid):
    external force ``F_h - rho_f V_p g`` (the fluid's pressure excludes the hydrostatic part, so buoyancy
    is added here) plus gravity ``m_p g`` and the contact forces.
 
+A sphere whose markers' kernel support reaches an outflow face is flagged ``escaped`` (the run stops
+with its id): the outflow's even mirror image doubles the forcing weight of markers at the face, which
+makes direct forcing unstable there, and a sphere at the outflow is leaving the box anyway.
+
 ``BedState.force`` is ``F_h``: the gas–solid force on each sphere *without* the hydrostatic buoyancy
 ``-rho_f V_p g``. The a-priori DEM comparison adds it back where a closure's convention needs it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import equinox as eqx
@@ -26,6 +31,7 @@ import jax.numpy as jnp
 
 from .fluid.step import FluidParams, FluidState, make_fluid_stages
 from .grid import Grid
+from .ib.kernels import KERNELS
 from .ib.forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
 from .ib.step import IBScene, uniform_spacing
 from .ib.transfer import make_stencils
@@ -60,6 +66,8 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
     predict, correct = make_fluid_stages(grid, dtype, viscous=viscous, poisson=poisson, mean_flow_axes=mean_flow_axes)
     advance = make_advance(pscene)
     n = pscene.n
+    reach = 0.5 * KERNELS[ib.kernel][1] * h  # kernel support beyond a marker
+    outflow_faces = [(a, side) for a in range(3) for side in (0, 1) if grid.bc[a][side] == "outflow"]
 
     def step(state: BedState, params: BedParams) -> BedState:
         fp, pp = params.fluid, params.particles
@@ -80,6 +88,13 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         torque = t_ib + i_f * state.alpha
         g = jnp.asarray(pp.gravity, dtype)
         new = advance(ps, pp, force - m_f * g[None, :], torque, fp.dt)
+        if outflow_faces:
+            r_out = ib.layout.marker_radius(R, h) + reach
+            near = jnp.zeros((n,), bool)
+            for a, side in outflow_faces:
+                gap = ps.pos[:, a] if side == 0 else grid.size[a] - ps.pos[:, a]
+                near = near | (gap < r_out)
+            new = dataclasses.replace(new, escaped=new.escaped | near)
         accel = (new.vel - ps.vel) / fp.dt
         alpha = (new.omega - ps.omega) / fp.dt
         return BedState(fluid=fluid, particles=new, force=force, torque=torque, accel=accel, alpha=alpha)

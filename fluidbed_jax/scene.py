@@ -78,7 +78,27 @@ def load_positions(path: str, n: int) -> np.ndarray:
 
 def initial_positions(cfg: Config) -> np.ndarray:
     """Sphere centres (m) for ``particles.init``: a jittered lattice, random sequential addition, a file,
-    or a packed bed settled under gravity without fluid (saved next to the config's output and reused)."""
+    or a packed bed settled under gravity without fluid (saved next to the config's output and reused);
+    then stretched vertically by ``particles.expand``."""
+    x = _placed_positions(cfg)
+    f = cfg.particles.expand
+    if f == 1.0:
+        return x
+    R = cfg.particles.diameter / 2
+    lo, hi = cfg.particle_region()
+    base = float(np.min(x[:, 2]))
+    x = x.copy()
+    x[:, 2] = base + f * (x[:, 2] - base)  # vertical gaps grow by f, horizontal ones are kept: no overlap
+    top = float(np.max(x[:, 2])) + R
+    if top > hi[2] * (1 + 1e-12):
+        raise ConfigError(
+            f"particles.expand = {f}: the stretched bed reaches z = {top * 1e3:.3g} mm, above the region top "
+            f"{hi[2] * 1e3:.3g} mm; allowed expand <= {(hi[2] - R - base) / (top - R - base) * f:.4g}"
+        )
+    return x
+
+
+def _placed_positions(cfg: Config) -> np.ndarray:
     from .particles.packing import lattice_positions
 
     pt = cfg.particles

@@ -28,7 +28,7 @@ from .coupled import BedState
 from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
-from .particles import did_escape, did_overflow, reallocate
+from .particles import did_escape, did_overflow, overflow_reasons, reallocate
 from .scene import Scene, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
@@ -338,6 +338,7 @@ def run(
     compile_s = 0.0
     first = True
     chunk_index = start_step // cfg.run.chunk
+    redo = 0
     try:
         while int(clock(state)[1]) < total:
             step_now = int(clock(state)[1])
@@ -352,8 +353,18 @@ def run(
             ps = _particle_state(new)
             if ps is not None and did_overflow(ps):
                 # a static capacity was too small: grow it from the chunk's start and redo the chunk
+                reasons = overflow_reasons(ps)
+                redo += 1
+                if redo > MAX_REDO:
+                    raise SimulationError(
+                        f"steps {step_now}..{step_now + n}: the particle step still overflows ({', '.join(reasons)}) "
+                        f"after {MAX_REDO} reallocations; the run file keeps everything up to step {step_now}"
+                    )
+                print(f"fluidbed: steps {step_now}..{step_now + n} redone with larger particle capacities "
+                      f"({', '.join(reasons)})", file=sys.stderr)
                 scene, state = _reallocate(scene, state, ps)
                 continue
+            redo = 0
             bad = _nonfinite_fields(new)
             if bad:
                 s, fields = _find_bad_step(scene, state, params, n)
@@ -364,8 +375,10 @@ def run(
             if ps is not None and did_escape(ps):
                 ids = np.flatnonzero(np.asarray(ps.escaped))
                 raise SimulationError(
-                    f"sphere(s) {ids[:10].tolist()} left the box (through the outflow face or a wall) during steps "
-                    f"{step_now}..{step_now + n}; the run file keeps everything up to step {step_now}"
+                    f"sphere(s) {ids[:10].tolist()} left the box or came within the immersed-boundary kernel's reach "
+                    f"of the outflow face during steps {step_now}..{step_now + n} (highest centre z = "
+                    f"{1e3 * float(np.max(np.asarray(ps.pos)[ids, 2])):.4g} mm); make the domain taller or the gas "
+                    f"slower. The run file keeps everything up to step {step_now}"
                 )
             d = {k: float(v) for k, v in diag_fn(new, params).items()}
             if scene.fluid and d["cfl"] > CFL_CEILING:
@@ -420,7 +433,9 @@ def _particle_snapshot(state):
     return out
 
 
-_SCENE_CAPACITIES = ("skin", "max_neighbours", "cell_capacity", "max_contacts", "max_wall_contacts")
+_SCENE_CAPACITIES = ("skin", "max_neighbours", "cell_capacity", "max_contacts", "max_wall_contacts", "margin_factor")
+# reallocations of one chunk before the run stops (each grows the short capacities by 1.5)
+MAX_REDO = 5
 
 
 def _scene_attrs(scene: Scene) -> str:

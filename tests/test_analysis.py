@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import fluidbed_jax as fb
-from fluidbed_jax.analysis import analyze, analyze_snapshot, coarse_shape, plot_analysis
+from fluidbed_jax.analysis import analyze, analyze_snapshot, bed_statistics, coarse_shape, dominant_period, plot_analysis
 from fluidbed_jax.closures.drag import drag_force
 from fluidbed_jax.grid import Grid
 from fluidbed_jax.xdmf import write_xdmf
@@ -75,6 +75,31 @@ def test_analyze_a_bed_run(tiny_run):
     assert r["mean_ratio"] == pytest.approx(manual, rel=1e-12)
     figs = plot_analysis(ds, res["path"], d)
     assert all(p.stat().st_size > 1000 for p in figs)
+    # bed statistics: the means of the stored diagnostics, and the force in units of the buoyant weight
+    b = summary["bed"]
+    with fb.open_run(res["path"]) as run:
+        h = run["bed_height_mean"].values
+        fz = run["particle_mean_force_z"].values
+    assert b["samples"] == len(h) and b["mean"]["bed_height_mean"] == pytest.approx(h.mean(), rel=1e-12)
+    weight = (1000.0 - 1.2) * math.pi / 6 * 1e-9 * 9.81
+    assert b["force_z_over_weight"] == pytest.approx(fz.mean() / weight, rel=1e-12)
+    with pytest.raises(fb.io.RunFileError, match="fewer than 2 diagnostics"):
+        bed_statistics(res["path"], t_start=1.0)
+
+
+@pytest.mark.parametrize("f", [6.1, 12.0, 23.7])
+def test_dominant_period_of_a_noisy_tone(f):
+    """A tone of frequency f (3 to 12 periods) plus a drift and 20 % noise, 0.5 s sampled every 5 ms (the bed
+    diagnostics' rate): the periodogram peak with log-parabolic refinement finds 1/f to 3 % (its bias
+    for a pure Hann-windowed tone is below ~2 % of a bin, 1/T = 2 Hz, i.e. < 0.04 Hz; the noise adds
+    less than that), and the rms of a unit-amplitude sine is 1/sqrt(2)."""
+    rng = np.random.default_rng(1)
+    t = np.arange(101) * 5e-3
+    x = 20e-3 + 1e-3 * t + np.sin(2 * np.pi * f * t + 0.4) + 0.2 * rng.standard_normal(t.size)
+    period, rms = dominant_period(t, x)
+    assert period == pytest.approx(1.0 / f, rel=0.03)
+    assert rms == pytest.approx(math.sqrt(0.5 + 0.04), rel=0.1)
+    assert math.isnan(dominant_period(t[:5], x[:5])[0])
 
 
 def test_xdmf_sidecar_points_at_real_datasets(tiny_run):

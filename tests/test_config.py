@@ -72,6 +72,7 @@ BAD = [
     (_p(particles={"density": 1.0}), ["particles.density", "1.2"]),
     (_p(particles={"count": 500}), ["particles.count", "solid fraction", "0.55"]),
     (_p(particles={"region": [0, 0, 0, 0.004, 0.003, 0.009]}), ["particles.region", "domain.size"]),
+    (_p(particles={"expand": 0.5}), ["particles.expand", "[1, 4]"]),
     (_p(ib={"kernel": "gauss"}), ["ib.kernel", "'roma3'"]),
     (_p(ib={"iterations": 0}), ["ib.iterations", "[1, 20]"]),
     (_p(collisions={"substeps": 1, "contact_substeps": 20}), ["run.dt", "contact duration", "collisions.substeps"]),
@@ -92,6 +93,18 @@ def test_bad_config_message_and_exit_2(tmp_path, capsys, data, words):
     assert main(["run", str(cfg), "--out", str(out), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ")
+    assert not out.exists()
+
+
+def test_expanded_bed_must_fit(tmp_path, capsys):
+    """particles.expand stretches the bed about its bottom layer; a bed stretched above the box is
+    refused by the run (exit 2, one line naming the largest allowed factor), nothing written."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(_toml(_p(particles={"count": 20, "expand": 3.9})))
+    out = tmp_path / "o.h5"
+    assert main(["run", str(cfg), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "particles.expand = 3.9" in err[0] and "allowed expand <=" in err[0]
     assert not out.exists()
 
 

@@ -103,6 +103,17 @@ def test_escape_through_outflow_is_an_error(tmp_path):
         assert int(ds["diag_step"][-1]) >= 0
 
 
+def test_sphere_at_the_outflow_is_an_error(tmp_path):
+    """Direct forcing at the outflow is refused: a sphere whose markers' kernel support (R - 0.3 h +
+    1.5 h for roma3) reaches the open top stops the run; one a grid spacing further down does not."""
+    h, R, H = 0.004 / 24, 5e-4, 0.008
+    x = np.array([[0.0012, 0.0015, H - R - 1.6 * h], [0.0028, 0.0015, H - R - 1.0 * h]])
+    np.save(tmp_path / "x.npy", x)
+    cfg = _cfg(particles={"count": 2, "init": "file", "positions_file": str(tmp_path / "x.npy")}, run={"steps": 10})
+    with pytest.raises(fb.simulate.SimulationError, match=r"sphere\(s\) \[1\] left the box or came within"):
+        fb.run(cfg, tmp_path / "o.h5")
+
+
 @pytest.mark.slow
 def test_gradient_through_the_bed_step():
     """jax.grad of the mean vertical sphere velocity after 5 fully coupled bed steps (fluid, IB,
