@@ -70,6 +70,18 @@ def _cmd_plan(args) -> int:
         cfg = load_config(args.config)
     except ConfigError as exc:
         return _fail(str(exc))
+    plan = plan_dict(cfg)
+    if args.json:
+        print(json.dumps(plan))
+        return 0
+    for k, v in plan.items():
+        print(f"{k:>24}: {v}")
+    return 0
+
+
+def plan_dict(cfg) -> dict:
+    """What ``fluidbed plan`` states about a config: cells, steps, markers, memory, CFL and viscous
+    numbers, whether it fits one 80 GB GPU. Runs nothing."""
     from .fluid.poisson import default_poisson_method
     from .grid import Grid
     from .ib import KERNELS, auto_marker_count
@@ -124,12 +136,7 @@ def _cmd_plan(args) -> int:
         "cfl": s["cfl"],
         "viscous_number": s["viscous_number"],
     })
-    if args.json:
-        print(json.dumps(plan))
-        return 0
-    for k, v in plan.items():
-        print(f"{k:>24}: {v}")
-    return 0
+    return plan
 
 
 def _cmd_analyze(args) -> int:

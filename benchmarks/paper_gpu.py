@@ -1,0 +1,84 @@
+"""The paper's bed (configs/paper_bed.toml: 2000 spheres, 148 x 56 x 420 cells at d/10) on one GPU,
+inside a wall-clock budget: one prepared script for a lent device (15 minutes of device time in all,
+10 minutes per command).
+
+    python benchmarks/paper_gpu.py --out DIR --budget-s 420 [--expand 1.3] [--ramp 0.01]
+
+1. ``fluidbed plan``-style facts (cells, markers, memory) and the device JAX sees;
+2. a probe run of one chunk (compile + run, reported apart from the steady rate);
+3. a restart from the probe that fills the rest of the budget (the number of steps is set from the
+   probe's measured rate, leaving 15 % for output and analysis);
+4. the bed statistics and the a-priori closure test on the snapshots of the second half;
+5. ``DIR/paper_gpu.json``: timings, steps, simulated time, bed statistics, closure ratios.
+
+The start differs from the config's packed bed only where a short budget needs it: by default the
+packed bed (``runs/paper_bed_packing.npy``; carry it to the device, it takes ~4 min to make on a
+2-core CPU) is stretched vertically by ``--expand 1.3`` (2<z> ~ 29 mm, the paper's fluidized mean)
+and the gas is turned on over ``--ramp 0.01`` s, so that the bed is fluidized within ~0.05 s rather
+than after the ~0.2 s plug lift of a packed start. ``--expand 1 --ramp 0.05`` runs the config as is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="configs/paper_bed.toml")
+    ap.add_argument("--out", required=True, help="output folder (e.g. $OUT on the device)")
+    ap.add_argument("--budget-s", type=float, default=420.0, help="wall-clock seconds for the whole script")
+    ap.add_argument("--expand", type=float, default=1.3)
+    ap.add_argument("--ramp", type=float, default=0.01)
+    ap.add_argument("--chunk", type=int, default=500)
+    ap.add_argument("--max-steps", type=int, default=100000)
+    args = ap.parse_args(argv)
+    t_script = time.perf_counter()
+
+    import jax
+
+    import fluidbed_jax as fb
+    from fluidbed_jax.analysis import analyze, bed_statistics
+    from fluidbed_jax.cli import plan_dict
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = fb.load_config(args.config).replace(
+        {"particles.expand": args.expand, "boundary.inflow_ramp_time": args.ramp, "run.chunk": args.chunk,
+         "run.snapshot_every": 2, "run.steps": args.chunk}
+    )
+    report = {"device": str(jax.devices()[0]), "plan": plan_dict(cfg), "expand": args.expand, "ramp_s": args.ramp}
+    run_file = out / "paper_bed.h5"
+    probe = fb.run(cfg, run_file, overwrite=True, progress=False)
+    report["probe"] = {k: probe[k] for k in ("steps", "wall_s", "compile_s")}
+    # steady rate from the probe: its single chunk is compile + run, so time a second chunk
+    second = fb.run(cfg.replace({"run.steps": 2 * args.chunk}), restart=run_file, progress=False)
+    step_s = second["wall_s"] / second["steps"]
+    report["step_ms"] = 1e3 * step_s
+    left = args.budget_s - (time.perf_counter() - t_script)
+    n_more = int(0.85 * left / step_s) // args.chunk * args.chunk
+    total = min(args.max_steps, 2 * args.chunk + max(n_more, 0))
+    if total > 2 * args.chunk:
+        res = fb.run(cfg.replace({"run.steps": total}), restart=run_file, progress=False)
+        report["main"] = {"steps": res["steps"], "wall_s": res["wall_s"], "steps_per_s": res["steps_per_s"]}
+    t_end = total * cfg.run.dt
+    report["simulated_s"] = t_end
+    t_half = 0.5 * t_end
+    try:
+        report["bed"] = bed_statistics(run_file, t_start=t_half)
+        _, summary = analyze(run_file, t_start=t_half)
+        report["closures"] = {k: v["mean_ratio"] for k, v in summary["ratio"].items()}
+    except fb.io.RunFileError as exc:  # too short a run for statistics: keep the timings
+        report["analysis_error"] = str(exc)
+    report["script_wall_s"] = time.perf_counter() - t_script
+    (out / "paper_gpu.json").write_text(json.dumps(report, indent=1, default=lambda x: None if isinstance(x, float) and math.isnan(x) else str(x)))
+    print(json.dumps({k: report[k] for k in report if k != "plan"}, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
