@@ -131,8 +131,8 @@ def dominant_period(t, x):
     periodogram peak (the zero frequency excluded), refined by a parabola through the log power of the
     peak bin and its two neighbours (for a pure tone the bias is below ~2 % of one bin, ``1/T``).
     It needs at least ~3 periods in the series (the window and the detrending take out the lowest
-    bins). ``rms`` is the standard deviation of the detrended series. Returns ``(nan, rms)`` for fewer than
-    8 samples or a constant series.
+    bins): a peak below 2.5 periods per window returns ``nan``, as do fewer than 8 samples and a
+    constant series. ``rms`` is the standard deviation of the detrended series.
     """
     t, x = np.asarray(t, float), np.asarray(x, float)
     n = len(t)
@@ -150,7 +150,10 @@ def dominant_period(t, x):
         a, b, c = np.log(power[k - 1 : k + 2] + 1e-300)
         den = a - 2 * b + c
         shift = 0.5 * (a - c) / den if den < 0 else 0.0
-    return float(n * dt / (k + shift)), rms
+    cycles = k + shift
+    if cycles < 2.5:  # fewer than ~3 periods in the window: not resolved
+        return math.nan, rms
+    return float(n * dt / cycles), rms
 
 
 def bed_statistics(run_path, *, t_start=0.0) -> dict:
@@ -180,7 +183,7 @@ def bed_statistics(run_path, *, t_start=0.0) -> dict:
         out["pressure_drop_over_weight"] = out["mean"]["pressure_drop"] / (pt.count * weight / area)
     out["force_z_over_weight"] = out["mean"]["particle_mean_force_z"] / weight
     period, rms = dominant_period(t, series["bed_height_mean"])
-    out["bed_height_period_s"] = period
+    out["bed_height_period_s"] = None if math.isnan(period) else period  # None: not resolved (JSON null)
     out["bed_height_rms"] = rms
     return out
 

@@ -100,6 +100,8 @@ def test_dominant_period_of_a_noisy_tone(f):
     assert period == pytest.approx(1.0 / f, rel=0.03)
     assert rms == pytest.approx(math.sqrt(0.5 + 0.04), rel=0.1)
     assert math.isnan(dominant_period(t[:5], x[:5])[0])
+    slow = np.sin(2 * np.pi * 3.0 * t)  # 1.5 periods: not resolved
+    assert math.isnan(dominant_period(t, slow)[0])
 
 
 def test_xdmf_sidecar_points_at_real_datasets(tiny_run):
