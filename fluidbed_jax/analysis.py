@@ -271,9 +271,10 @@ def summarize(a: xr.Dataset) -> dict:
     return res
 
 
-def plot_analysis(a: xr.Dataset, run_path, out_dir) -> list:
-    """PNG figures: bed height against time, a particle snapshot (like the seed's Fig. 2), F_DEM
-    against F_DNS and the histogram of their ratio. Returns the paths written."""
+def plot_analysis(a: xr.Dataset, run_path, out_dir, t_start=None) -> list:
+    """PNG figures: bed height against time (dashed: its means from ``t_start``, default the first
+    analysed snapshot), a particle snapshot (like the seed's Fig. 2), F_DEM against F_DNS and the
+    histogram of their ratio. Returns the paths written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -286,9 +287,13 @@ def plot_analysis(a: xr.Dataset, run_path, out_dir) -> list:
     with open_run(run_path) as ds:
         fig, ax = plt.subplots(figsize=(6, 3.2))
         t = ds["diag_time"].values
+        t0 = float(a["time"].values.min()) if t_start is None else float(t_start)
         for name, label in (("bed_height_mean", "2 <z>"), ("bed_height_99", "99 % of centres + R")):
             if name in ds:
-                ax.plot(t, 1e3 * ds[name].values, label=label)
+                y = 1e3 * ds[name].values
+                (line,) = ax.plot(t, y, label=label)
+                ax.hlines(y[t >= t0].mean(), t0, t[-1], colors=line.get_color(), linestyles="--", lw=0.8)
+        ax.axvline(t0, color="0.5", lw=0.8, ls=":")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("bed height (mm)")
         ax.legend()

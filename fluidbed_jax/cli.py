@@ -155,7 +155,7 @@ def _cmd_analyze(args) -> int:
     tmp = out.with_name(out.name + ".partial")
     ds.to_netcdf(tmp, engine="h5netcdf")
     tmp.replace(out)
-    figs = plot_analysis(ds, args.run, out.parent)
+    figs = plot_analysis(ds, args.run, out.parent, t_start=args.t_start)
     summary["output"] = str(out)
     summary["figures"] = [str(p) for p in figs]
     if args.json:
