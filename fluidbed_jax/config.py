@@ -82,6 +82,7 @@ class ParticlesSection:
     region: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     lattice_spacing: float = 1.15
     expand: float = 1.0
+    top_sieve: bool = False
     seed: int = 0
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
@@ -134,6 +135,9 @@ VISCOUS_LIMIT_AB2 = 0.25
 # Hard limit of the advective CFL number dt sum(|u_a|/h_a) accepted at all (AB2 + central differences
 # need well below 1; the default max_cfl is 0.5).
 CFL_CEILING = 1.0
+# particles.top_sieve: the mesh sits this many grid spacings below the outflow face, so that no
+# marker's kernel support (R - 0.3 h + 1.5 h for roma3, R - 0.3 h + 2 h for peskin4) reaches it
+SIEVE_GAP = 2.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -207,11 +211,23 @@ class Config:
         return self.particles.count > 0
 
     def particle_region(self):
-        """The ``particles.region`` box ``(lo, hi)``, the whole domain where it is left zero."""
+        """The ``particles.region`` box ``(lo, hi)``: the spheres' box (:meth:`particle_box`) where it
+        is left zero."""
         r = self.particles.region
         if all(v == 0.0 for v in r):
-            return (0.0, 0.0, 0.0), tuple(self.domain.size)
+            return (0.0, 0.0, 0.0), self.particle_box()
         return tuple(r[:3]), tuple(r[3:])
+
+    def particle_box(self) -> tuple:
+        """The box the spheres live in: the domain, shortened below each outflow face by
+        :data:`SIEVE_GAP` grid spacings where ``particles.top_sieve`` puts a particle-retaining
+        mesh there (a wall for the spheres, none for the gas)."""
+        size = list(self.domain.size)
+        if self.particles.top_sieve and self.fluid.enabled:
+            for a, (lo, hi) in enumerate(self.bc):
+                if hi == "outflow":
+                    size[a] -= SIEVE_GAP * self.spacing[a]
+        return tuple(size)
 
     def stability(self) -> dict:
         h = self.spacing
@@ -348,11 +364,18 @@ def _check_particles(cfg: Config) -> None:
         raise ConfigError("particles.init = 'file': set particles.positions_file (.npy, or text with 3 columns)")
     if pt.init == "file" and not Path(pt.positions_file).is_file():
         raise ConfigError(f"particles.positions_file = {pt.positions_file!r}: not found")
+    if pt.top_sieve and not any(hi == "outflow" for _, hi in cfg.bc):
+        raise ConfigError("particles.top_sieve = true: needs an outflow face on a high side (x_hi, y_hi or z_hi)")
+    if pt.top_sieve and any(lo == "outflow" for lo, _ in cfg.bc):
+        raise ConfigError("particles.top_sieve = true: an outflow face on a low side is not supported; put it on the high side")
     lo, hi = cfg.particle_region()
+    box = cfg.particle_box()
     for a in range(3):
-        if not (0.0 <= lo[a] < hi[a] <= cfg.domain.size[a] * (1 + 1e-12)):
+        if not (0.0 <= lo[a] < hi[a] <= box[a] * (1 + 1e-12)):
+            where = "the sieve below the outflow (particles.top_sieve)" if box[a] < cfg.domain.size[a] else "domain.size"
             raise ConfigError(
-                f"particles.region = {list(pt.region)}: need 0 <= lo < hi <= domain.size on every axis (all zeros = whole box)"
+                f"particles.region = {list(pt.region)}: need 0 <= lo < hi <= {where} on every axis "
+                f"(box {[round(b, 9) for b in box]} m; all zeros = whole box)"
             )
     if pt.init in ("lattice", "random", "packed"):
         vol = math.prod(hi[a] - lo[a] for a in range(3))

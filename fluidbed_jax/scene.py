@@ -65,6 +65,26 @@ class Scene:
         return "bed" if self.particles is not None else "ib"
 
 
+def spheres_above_sieve(cfg: Config, x) -> np.ndarray:
+    """Ids of the spheres that reach above a ``particles.top_sieve`` mesh (a contact overlap of 1 %
+    of the radius allowed)."""
+    box, size = cfg.particle_box(), cfg.domain.size
+    R = cfg.particles.diameter / 2
+    axes = [a for a in range(3) if box[a] < size[a]]
+    if not axes:
+        return np.zeros((0,), int)
+    x = np.asarray(x)
+    return np.flatnonzero(np.any(x[:, axes] + 0.99 * R > np.asarray(box)[axes], axis=1))
+
+
+def particle_faces(cfg: Config):
+    """The spheres' face kinds: the fluid's (:func:`faces_from_bc`), with a wall at each sieve."""
+    faces = faces_from_bc(cfg.bc)
+    if not (cfg.particles.top_sieve and cfg.fluid.enabled):
+        return faces
+    return tuple((f[0], "wall" if cfg.bc[a][1] == "outflow" else f[1]) for a, f in enumerate(faces))
+
+
 def load_positions(path: str, n: int) -> np.ndarray:
     p = Path(path)
     try:
@@ -82,6 +102,12 @@ def initial_positions(cfg: Config) -> np.ndarray:
     then stretched vertically by ``particles.expand``."""
     x = _placed_positions(cfg)
     f = cfg.particles.expand
+    if cfg.particles.top_sieve:
+        box = cfg.particle_box()
+        above = spheres_above_sieve(cfg, x)
+        if above.size:
+            raise ConfigError(f"particles.top_sieve = true: sphere(s) {above[:10].tolist()} start above the sieve at "
+                              f"{[round(1e3 * b, 4) for b in box]} mm")
     if f == 1.0:
         return x
     R = cfg.particles.diameter / 2
@@ -177,8 +203,8 @@ def packed_positions(cfg: Config) -> np.ndarray:
     else:  # pragma: no cover
         raise ConfigError("particles.init = 'packed': could not place the loose start")
     top = float(np.max(x[:, 2])) + pt.diameter / 2
-    if top > cfg.domain.size[2]:
-        raise ConfigError(f"particles.init = 'packed': the settled bed is {top:.4g} m high, above the box height {cfg.domain.size[2]:g} m")
+    if top > cfg.particle_box()[2]:
+        raise ConfigError(f"particles.init = 'packed': the settled bed is {top:.4g} m high, above the spheres' box height {cfg.particle_box()[2]:g} m")
     path.parent.mkdir(parents=True, exist_ok=True)
     np.save(path, x)
     return x
@@ -207,7 +233,7 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
             if positions is None:
                 positions = initial_positions(cfg)
             pscene = particle_scene(
-                pt.count, grid.size, faces_from_bc(cfg.bc), pt.diameter / 2, positions,
+                pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
                 substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
             )
     return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson=poisson,

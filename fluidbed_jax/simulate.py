@@ -29,7 +29,7 @@ from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
 from .particles import did_escape, did_overflow, overflow_reasons, reallocate
-from .scene import Scene, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
+from .scene import Scene, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
     "max_divergence",
@@ -217,13 +217,18 @@ def state_from_arrays(arrays: dict, template):
         if name not in arrays:
             raise io.RunFileError(f"checkpoint has no field {name}: it was written by another kind of scene")
         arr = np.asarray(arrays[name])
+        if name.startswith("particles_wall_") and arr.ndim >= 2 and arr.shape[1] + 1 == leaf.shape[1] and arr.shape[2:] == leaf.shape[2:]:
+            # a sieve added on restart: the last wall is new and has no contact history yet
+            arr = np.concatenate([arr, np.zeros((arr.shape[0], 1) + arr.shape[2:], arr.dtype)], axis=1)
         if arr.shape != leaf.shape:
             raise io.RunFileError(f"checkpoint field {name} has shape {arr.shape}, the config's scene needs {leaf.shape}")
         out.append(jnp.asarray(arr, leaf.dtype))
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
-_RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name")}
+# keys a restart may change: the run's length and output, and a particle sieve below the outflow
+# (it adds a wall for the spheres, the last one, with empty contact history; spheres above it are refused)
+_RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("particles", "top_sieve")}
 
 
 def _check_restart_compatible(cfg: Config, stored: dict) -> None:
@@ -236,7 +241,7 @@ def _check_restart_compatible(cfg: Config, stored: dict) -> None:
             if old != val:
                 raise io.RunFileError(
                     f"--restart: {sec}.{key} = {val!r} in the config but {old!r} in the run file; "
-                    f"only run.steps, run.output and run.name may change on restart"
+                    f"only run.steps, run.output, run.name and particles.top_sieve may change on restart"
                 )
 
 
@@ -447,6 +452,12 @@ def _scene_attrs(scene: Scene) -> str:
 def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
     # free spheres: size the particle scene from the checkpointed positions (no packing is redone)
     pos = np.asarray(arrays["particles_pos"]) if "particles_pos" in arrays else None
+    if pos is not None and cfg.particles.top_sieve:
+        top = cfg.particle_box()
+        above = spheres_above_sieve(cfg, pos)
+        if above.size:
+            raise io.RunFileError(f"--restart with particles.top_sieve: sphere(s) {above[:10].tolist()} of the checkpoint "
+                                  f"are above the sieve at {[round(1e3 * b, 4) for b in top]} mm")
     scene = scene_from_config(cfg, positions=pos)
     caps = json.loads(attrs.get("particle_scene", "{}") or "{}")
     if scene.particles is not None and caps:

@@ -73,6 +73,8 @@ BAD = [
     (_p(particles={"count": 500}), ["particles.count", "solid fraction", "0.55"]),
     (_p(particles={"region": [0, 0, 0, 0.004, 0.003, 0.009]}), ["particles.region", "domain.size"]),
     (_p(particles={"expand": 0.5}), ["particles.expand", "[1, 4]"]),
+    (_p(particles={"top_sieve": True, "region": [0, 0, 0, 0.004, 0.003, 0.008]}), ["particles.region", "sieve"]),
+    (_p(particles={"top_sieve": True}, boundary={"z_lo": "periodic", "z_hi": "periodic"}), ["particles.top_sieve", "outflow face"]),
     (_p(ib={"kernel": "gauss"}), ["ib.kernel", "'roma3'"]),
     (_p(ib={"iterations": 0}), ["ib.iterations", "[1, 20]"]),
     (_p(collisions={"substeps": 1, "contact_substeps": 20}), ["run.dt", "contact duration", "collisions.substeps"]),

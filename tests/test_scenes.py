@@ -114,6 +114,39 @@ def test_sphere_at_the_outflow_is_an_error(tmp_path):
         fb.run(cfg, tmp_path / "o.h5")
 
 
+def test_top_sieve_keeps_spheres_off_the_outflow(tmp_path):
+    """particles.top_sieve: a wall for the spheres 2 h below the outflow. A sphere thrown up at 1 m/s
+    bounces off it (without the sieve the same throw stops the run at the outflow) and never comes
+    closer to the outflow than R + 2 h minus a contact overlap."""
+    h, R, H = 0.004 / 24, 5e-4, 0.008
+    np.save(tmp_path / "x.npy", np.array([[0.002, 0.0015, 0.0065]]))
+    cfg = _cfg(particles={"count": 1, "init": "file", "positions_file": str(tmp_path / "x.npy"), "velocity": [0.0, 0.0, 1.0],
+                          "top_sieve": True}, run={"steps": 150, "chunk": 50, "snapshot_every": 1})
+    res = fb.run(cfg, tmp_path / "s.h5")
+    with fb.open_run(res["path"]) as ds:
+        z = ds["particle_position"][:, 0, 2].values
+        vz = ds["particle_velocity"][:, 0, 2].values
+    assert z.max() <= H - 2 * h - R + 0.01 * R
+    assert vz[-1] < 0  # it came back down
+    with pytest.raises(fb.simulate.SimulationError, match="outflow face"):
+        fb.run(cfg.replace({"particles.top_sieve": False}), tmp_path / "o.h5")
+
+
+def test_restart_may_add_the_sieve(tmp_path):
+    """A sieve added on restart is a new last wall with empty contact history; the other state
+    (fluid, spheres, the five old walls' histories) carries over unchanged."""
+    cfg = _cfg(particles={"count": 12, "region": [0, 0, 0, 0.004, 0.003, 0.004]}, run={"steps": 10, "chunk": 10})
+    fb.run(cfg, tmp_path / "r.h5")
+    before, _ = fb.io.read_checkpoint(tmp_path / "r.h5")
+    sieve = cfg.replace({"particles.top_sieve": True, "run.steps": 20})
+    fb.run(sieve, restart=tmp_path / "r.h5", out=tmp_path / "r2.h5")
+    after, _ = fb.io.read_checkpoint(tmp_path / "r2.h5")
+    assert before["particles_wall_age"].shape == (12, 5) and after["particles_wall_age"].shape == (12, 6)
+    assert int(after["fluid_step"]) == 20
+    with pytest.raises(fb.RunFileError, match="particles.top_sieve may change"):
+        fb.run(cfg.replace({"run.steps": 20, "fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5", out=tmp_path / "r3.h5")
+
+
 @pytest.mark.slow
 def test_gradient_through_the_bed_step():
     """jax.grad of the mean vertical sphere velocity after 5 fully coupled bed steps (fluid, IB,
