@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from pathlib import Path
 
@@ -42,8 +41,8 @@ def main(argv=None) -> int:
     import jax
 
     import fluidbed_jax as fb
-    from fluidbed_jax.analysis import analyze, bed_statistics
-    from fluidbed_jax.cli import plan_dict
+    from fluidbed_jax.analysis import analyze
+    from fluidbed_jax.cli import json_safe, plan_dict
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -63,19 +62,24 @@ def main(argv=None) -> int:
     n_more = int(0.85 * left / step_s) // args.chunk * args.chunk
     total = min(args.max_steps, 2 * args.chunk + max(n_more, 0))
     if total > 2 * args.chunk:
-        res = fb.run(cfg.replace({"run.steps": total}), restart=run_file, progress=False)
-        report["main"] = {"steps": res["steps"], "wall_s": res["wall_s"], "steps_per_s": res["steps_per_s"]}
-    t_end = total * cfg.run.dt
+        try:
+            res = fb.run(cfg.replace({"run.steps": total}), restart=run_file, progress=False)
+            report["main"] = {"steps": res["steps"], "wall_s": res["wall_s"], "steps_per_s": res["steps_per_s"]}
+        except fb.SimulationError as exc:  # keep what was run: the file holds every finished chunk
+            report["run_error"] = str(exc)
+    with fb.open_run(run_file) as ds:
+        t_end = float(ds["diag_time"].values[-1])
     report["simulated_s"] = t_end
     t_half = 0.5 * t_end
     try:
-        report["bed"] = bed_statistics(run_file, t_start=t_half)
         _, summary = analyze(run_file, t_start=t_half)
+        report["bed"] = summary["bed"]
         report["closures"] = {k: v["mean_ratio"] for k, v in summary["ratio"].items()}
     except fb.io.RunFileError as exc:  # too short a run for statistics: keep the timings
         report["analysis_error"] = str(exc)
     report["script_wall_s"] = time.perf_counter() - t_script
-    (out / "paper_gpu.json").write_text(json.dumps(report, indent=1, default=lambda x: None if isinstance(x, float) and math.isnan(x) else str(x)))
+    report = json_safe(report)
+    (out / "paper_gpu.json").write_text(json.dumps(report, indent=1, default=str))
     print(json.dumps({k: report[k] for k in report if k != "plan"}, default=str))
     return 0
 

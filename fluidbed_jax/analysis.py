@@ -179,9 +179,9 @@ def bed_statistics(run_path, *, t_start=0.0) -> dict:
     out = {"t_start": float(t[0]), "t_end": float(t[-1]), "samples": int(len(t)),
            "mean": {k: float(np.mean(v)) for k, v in series.items()},
            "std": {k: float(np.std(v)) for k, v in series.items()}}
-    if "pressure_drop" in series:
-        out["pressure_drop_over_weight"] = out["mean"]["pressure_drop"] / (pt.count * weight / area)
-    out["force_z_over_weight"] = out["mean"]["particle_mean_force_z"] / weight
+    ok = weight > 0  # without gravity (or for neutrally buoyant spheres) there is no weight to compare with
+    out["pressure_drop_over_weight"] = out["mean"]["pressure_drop"] / (pt.count * weight / area) if ok and "pressure_drop" in series else None
+    out["force_z_over_weight"] = out["mean"]["particle_mean_force_z"] / weight if ok and "particle_mean_force_z" in series else None
     period, rms = dominant_period(t, series["bed_height_mean"])
     out["bed_height_period_s"] = None if math.isnan(period) else period  # None: not resolved (JSON null)
     out["bed_height_rms"] = rms

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -159,7 +160,7 @@ def _cmd_analyze(args) -> int:
     summary["output"] = str(out)
     summary["figures"] = [str(p) for p in figs]
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(json_safe(summary)))
     else:
         print(f"a-priori test of {args.run}: {summary['snapshots']} snapshots x {summary['particles']} particles, "
               f"coarse cells {summary['coarse_cells']}")
@@ -167,8 +168,8 @@ def _cmd_analyze(args) -> int:
         m, sd = b["mean"], b["std"]
         print(f"  bed, t = {b['t_start']:.3f}..{b['t_end']:.3f} s ({b['samples']} samples): 2<z> = "
               f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm, 99 % height "
-              f"{1e3 * m['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, dp/weight "
-              f"{b.get('pressure_drop_over_weight', float('nan')):.3f}, <F_z>/weight {b['force_z_over_weight']:.3f}, "
+              f"{1e3 * m['bed_height_99']:.2f} +- {1e3 * sd['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, "
+              f"dp/weight {_num(b['pressure_drop_over_weight'], '.3f')}, <F_z>/weight {_num(b['force_z_over_weight'], '.3f')}, "
               f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (rms {1e3 * b['bed_height_rms']:.2f} mm)")
         for key, r in summary["ratio"].items():
             q = r["per_particle_quartiles"]
@@ -177,8 +178,19 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def json_safe(x):
+    """``x`` with every non-finite float replaced by ``None`` (strict JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
 def _num(x, fmt: str, unit: str = "") -> str:
-    return "not resolved" if x is None else format(x, fmt) + unit
+    return "n/a" if x is None else format(x, fmt) + unit
 
 
 def _cmd_validate(args) -> int:

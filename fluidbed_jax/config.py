@@ -135,9 +135,11 @@ VISCOUS_LIMIT_AB2 = 0.25
 # Hard limit of the advective CFL number dt sum(|u_a|/h_a) accepted at all (AB2 + central differences
 # need well below 1; the default max_cfl is 0.5).
 CFL_CEILING = 1.0
-# particles.top_sieve: the mesh sits this many grid spacings below the outflow face, so that no
-# marker's kernel support (R - 0.3 h + 1.5 h for roma3, R - 0.3 h + 2 h for peskin4) reaches it
-SIEVE_GAP = 2.0
+# particles.top_sieve: the mesh sits sieve_gap() grid spacings below the outflow face, so that the
+# kernel support of a sphere resting on it (R - r_d h + W h / 2, W the kernel width) stays at least
+# h / 2 of contact overlap clear of the outflow guard (coupled.py): at least 2 h
+def sieve_gap(kernel_width: int, retraction: float) -> float:
+    return max(2.0, 0.5 * kernel_width - retraction + 0.5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -220,13 +222,15 @@ class Config:
 
     def particle_box(self) -> tuple:
         """The box the spheres live in: the domain, shortened below each outflow face by
-        :data:`SIEVE_GAP` grid spacings where ``particles.top_sieve`` puts a particle-retaining
+        :func:`sieve_gap` grid spacings where ``particles.top_sieve`` puts a particle-retaining
         mesh there (a wall for the spheres, none for the gas)."""
         size = list(self.domain.size)
         if self.particles.top_sieve and self.fluid.enabled:
+            width = {"roma3": 3, "peskin4": 4}[self.ib.kernel]
+            gap = sieve_gap(width, self.ib.retraction)
             for a, (lo, hi) in enumerate(self.bc):
                 if hi == "outflow":
-                    size[a] -= SIEVE_GAP * self.spacing[a]
+                    size[a] -= gap * self.spacing[a]
         return tuple(size)
 
     def stability(self) -> dict:

@@ -117,9 +117,11 @@ def initial_positions(cfg: Config) -> np.ndarray:
     x[:, 2] = base + f * (x[:, 2] - base)  # vertical gaps grow by f, horizontal ones are kept: no overlap
     top = float(np.max(x[:, 2])) + R
     if top > hi[2] * (1 + 1e-12):
+        span = top - R - base  # > 0 here: a single layer does not move
+        limit = f"allowed expand <= {(hi[2] - R - base) / span * f:.4g}" if hi[2] - R > base else "the spheres start above it"
         raise ConfigError(
             f"particles.expand = {f}: the stretched bed reaches z = {top * 1e3:.3g} mm, above the region top "
-            f"{hi[2] * 1e3:.3g} mm; allowed expand <= {(hi[2] - R - base) / (top - R - base) * f:.4g}"
+            f"{hi[2] * 1e3:.3g} mm; {limit}"
         )
     return x
 

@@ -15,6 +15,7 @@ import dataclasses
 import functools
 import json
 import sys
+import warnings
 import time as _time
 from pathlib import Path
 
@@ -28,8 +29,8 @@ from .coupled import BedState
 from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
-from .particles import did_escape, did_overflow, overflow_reasons, reallocate
-from .scene import Scene, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
+from .particles import did_escape, did_overflow, faces_from_bc, overflow_reasons, reallocate
+from .scene import Scene, particle_faces, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
     "max_divergence",
@@ -217,9 +218,6 @@ def state_from_arrays(arrays: dict, template):
         if name not in arrays:
             raise io.RunFileError(f"checkpoint has no field {name}: it was written by another kind of scene")
         arr = np.asarray(arrays[name])
-        if name.startswith("particles_wall_") and arr.ndim >= 2 and arr.shape[1] + 1 == leaf.shape[1] and arr.shape[2:] == leaf.shape[2:]:
-            # a sieve added on restart: the last wall is new and has no contact history yet
-            arr = np.concatenate([arr, np.zeros((arr.shape[0], 1) + arr.shape[2:], arr.dtype)], axis=1)
         if arr.shape != leaf.shape:
             raise io.RunFileError(f"checkpoint field {name} has shape {arr.shape}, the config's scene needs {leaf.shape}")
         out.append(jnp.asarray(arr, leaf.dtype))
@@ -227,8 +225,29 @@ def state_from_arrays(arrays: dict, template):
 
 
 # keys a restart may change: the run's length and output, and a particle sieve below the outflow
-# (it adds a wall for the spheres, the last one, with empty contact history; spheres above it are refused)
+# (it adds walls for the spheres with empty contact histories, _add_sieve_walls; spheres above it are refused)
 _RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("particles", "top_sieve")}
+
+
+def _add_sieve_walls(cfg: Config, stored: dict, arrays: dict) -> dict:
+    """A sieve added on restart: insert an empty contact history (zeros) for each new sphere wall,
+    at its place in the wall order (:attr:`ParticleScene.walls`: by axis, then side)."""
+    old_sieve = bool(stored.get("particles", {}).get("top_sieve", False))
+    if old_sieve == cfg.particles.top_sieve or not cfg.has_particles:
+        return arrays
+    if old_sieve:
+        raise io.RunFileError("--restart: particles.top_sieve may be added on restart, not removed (spheres may rest on it)")
+    walls = lambda faces: [(a, k) for a in range(3) for k in range(2) if faces[a][k] == "wall"]  # noqa: E731
+    old_walls, new_walls = walls(faces_from_bc(cfg.bc)), walls(particle_faces(cfg))
+    keep = [new_walls.index(w) for w in old_walls]
+    out = dict(arrays)
+    for name, arr in arrays.items():
+        if name.startswith("particles_wall_"):
+            arr = np.asarray(arr)
+            full = np.zeros((arr.shape[0], len(new_walls)) + arr.shape[2:], arr.dtype)
+            full[:, keep] = arr
+            out[name] = full
+    return out
 
 
 def _check_restart_compatible(cfg: Config, stored: dict) -> None:
@@ -298,6 +317,7 @@ def run(
     if restart is not None:
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)
+        arrays = _add_sieve_walls(cfg, stored, arrays)
         scene = _restart_scene(cfg, arrays, attrs)
         state = state_from_arrays(arrays, _template(cfg, scene, arrays))
         path = Path(out) if out is not None else Path(restart)
@@ -365,8 +385,11 @@ def run(
                         f"steps {step_now}..{step_now + n}: the particle step still overflows ({', '.join(reasons)}) "
                         f"after {MAX_REDO} reallocations; the run file keeps everything up to step {step_now}"
                     )
-                print(f"fluidbed: steps {step_now}..{step_now + n} redone with larger particle capacities "
-                      f"({', '.join(reasons)})", file=sys.stderr)
+                msg = f"steps {step_now}..{step_now + n} redone with larger particle capacities ({', '.join(reasons)})"
+                if progress:
+                    print(f"fluidbed: {msg}", file=sys.stderr)
+                else:
+                    warnings.warn(msg, RuntimeWarning, stacklevel=2)
                 scene, state = _reallocate(scene, state, ps)
                 continue
             redo = 0
@@ -381,9 +404,9 @@ def run(
                 ids = np.flatnonzero(np.asarray(ps.escaped))
                 raise SimulationError(
                     f"sphere(s) {ids[:10].tolist()} left the box or came within the immersed-boundary kernel's reach "
-                    f"of the outflow face during steps {step_now}..{step_now + n} (highest centre z = "
-                    f"{1e3 * float(np.max(np.asarray(ps.pos)[ids, 2])):.4g} mm); make the domain taller or the gas "
-                    f"slower. The run file keeps everything up to step {step_now}"
+                    f"of the outflow face during steps {step_now}..{step_now + n}; give the bed more room before the "
+                    f"outflow, or set particles.top_sieve = true (a mesh that holds the spheres back; it may be added "
+                    f"with --restart). The run file keeps everything up to step {step_now}"
                 )
             d = {k: float(v) for k, v in diag_fn(new, params).items()}
             if scene.fluid and d["cfl"] > CFL_CEILING:

@@ -105,9 +105,9 @@ def test_escape_through_outflow_is_an_error(tmp_path):
 
 def test_sphere_at_the_outflow_is_an_error(tmp_path):
     """Direct forcing at the outflow is refused: a sphere whose markers' kernel support (R - 0.3 h +
-    1.5 h for roma3) reaches the open top stops the run; one a grid spacing further down does not."""
+    1.5 h for roma3) reaches the open top stops the run; one 0.6 h further down, out of reach, does not."""
     h, R, H = 0.004 / 24, 5e-4, 0.008
-    x = np.array([[0.0012, 0.0015, H - R - 1.6 * h], [0.0028, 0.0015, H - R - 1.0 * h]])
+    x = np.array([[0.0012, 0.0015, H - R - 1.6 * h], [0.0028, 0.0015, H - R - 1.0 * h]])  # 0.6 h apart
     np.save(tmp_path / "x.npy", x)
     cfg = _cfg(particles={"count": 2, "init": "file", "positions_file": str(tmp_path / "x.npy")}, run={"steps": 10})
     with pytest.raises(fb.simulate.SimulationError, match=r"sphere\(s\) \[1\] left the box or came within"):
@@ -121,7 +121,7 @@ def test_top_sieve_keeps_spheres_off_the_outflow(tmp_path):
     h, R, H = 0.004 / 24, 5e-4, 0.008
     np.save(tmp_path / "x.npy", np.array([[0.002, 0.0015, 0.0065]]))
     cfg = _cfg(particles={"count": 1, "init": "file", "positions_file": str(tmp_path / "x.npy"), "velocity": [0.0, 0.0, 1.0],
-                          "top_sieve": True}, run={"steps": 150, "chunk": 50, "snapshot_every": 1})
+                          "top_sieve": True}, run={"steps": 150, "chunk": 5, "snapshot_every": 1})
     res = fb.run(cfg, tmp_path / "s.h5")
     with fb.open_run(res["path"]) as ds:
         z = ds["particle_position"][:, 0, 2].values
@@ -143,6 +143,15 @@ def test_restart_may_add_the_sieve(tmp_path):
     after, _ = fb.io.read_checkpoint(tmp_path / "r2.h5")
     assert before["particles_wall_age"].shape == (12, 5) and after["particles_wall_age"].shape == (12, 6)
     assert int(after["fluid_step"]) == 20
+    # the five old walls keep their histories, in their places among the six (unit check of the
+    # reordering on a box whose outflow is x_hi: the sieve wall then sits second, not last)
+    xcfg = _cfg(particles={"count": 12, "region": [0, 0, 0, 0.0035, 0.003, 0.004]},
+                boundary={"x_lo": "inflow", "x_hi": "outflow", "z_lo": "wall", "z_hi": "wall"})
+    old = {"particles_wall_age": np.arange(5)[None, :].repeat(12, 0) + 1}
+    new = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), xcfg.to_dict(), old)["particles_wall_age"]
+    np.testing.assert_array_equal(new[0], [1, 0, 2, 3, 4, 5])  # walls (x lo, x hi = sieve, y lo, y hi, z lo, z hi)
+    with pytest.raises(fb.RunFileError, match="added on restart, not removed"):
+        fb.simulate._add_sieve_walls(xcfg, xcfg.replace({"particles.top_sieve": True}).to_dict(), old)
     with pytest.raises(fb.RunFileError, match="particles.top_sieve may change"):
         fb.run(cfg.replace({"run.steps": 20, "fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5", out=tmp_path / "r3.h5")
 

@@ -151,7 +151,8 @@ class ParticleState(eqx.Module):
     wall_age: jnp.ndarray  # (N, W) int32
     wall_impact: jnp.ndarray  # (N, W, 3)
     wall_spring: jnp.ndarray  # (N, W, 3) m
-    escaped: jnp.ndarray  # (N,) bool: the centre crossed an open face (or went through a wall)
+    escaped: jnp.ndarray  # (N,) bool: the centre crossed an open face (or went through a wall); in a bed step
+    # also a sphere whose IB markers' kernel support reaches an outflow face (coupled.py)
     overflow: jnp.ndarray  # () int32 bit mask, see OVERFLOW_BITS
     contacts: jnp.ndarray  # (2,) int32: close pairs and sphere–wall candidates in the last step
 
