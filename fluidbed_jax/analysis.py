@@ -156,6 +156,32 @@ def dominant_period(t, x):
     return float(n * dt / cycles), rms
 
 
+def crossing_period(t, x):
+    """Period from the upward crossings of the mean by the detrended series ``x(t)`` (linear
+    interpolation between samples; a rise counts once it has gone from half a standard deviation
+    below the mean to half a standard deviation above, and its time is the last zero crossing between:
+    noise does not add crossings): ``(mean period_s, number of full
+    periods)``; ``(nan, 0)`` with fewer than two crossings. Complements :func:`dominant_period` for a
+    few large oscillations."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    if len(t) < 3:
+        return math.nan, 0
+    r = x - np.polyval(np.polyfit(t, x, 1), t)
+    band = 0.5 * np.std(r)  # hysteresis (a Schmitt trigger): from below -band to above +band is one crossing
+    tc, armed, last = [], False, None
+    for i in range(1, len(r)):
+        if r[i - 1] < -band:
+            armed, last = True, None
+        if armed and r[i - 1] < 0 <= r[i]:
+            last = t[i - 1] - r[i - 1] * (t[i] - t[i - 1]) / (r[i] - r[i - 1])  # the latest zero crossing
+        if armed and last is not None and r[i] > band:
+            tc.append(last)
+            armed = False
+    if len(tc) < 2:
+        return math.nan, 0
+    return float(np.mean(np.diff(tc))), int(len(tc) - 1)
+
+
 def bed_statistics(run_path, *, t_start=0.0) -> dict:
     """Time statistics of a bed run's diagnostics from ``t_start`` on: mean and standard deviation of
     each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
@@ -184,6 +210,9 @@ def bed_statistics(run_path, *, t_start=0.0) -> dict:
     out["force_z_over_weight"] = out["mean"]["particle_mean_force_z"] / weight if ok and "particle_mean_force_z" in series else None
     period, rms = dominant_period(t, series["bed_height_mean"])
     out["bed_height_period_s"] = None if math.isnan(period) else period  # None: not resolved (JSON null)
+    cp, cycles = crossing_period(t, series["bed_height_mean"])
+    out["bed_height_period_crossings_s"] = None if math.isnan(cp) else cp
+    out["bed_height_cycles"] = cycles
     out["bed_height_rms"] = rms
     return out
 

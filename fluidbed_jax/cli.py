@@ -170,7 +170,9 @@ def _cmd_analyze(args) -> int:
               f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm, 99 % height "
               f"{1e3 * m['bed_height_99']:.2f} +- {1e3 * sd['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, "
               f"dp/weight {_num(b['pressure_drop_over_weight'], '.3f')}, <F_z>/weight {_num(b['force_z_over_weight'], '.3f')}, "
-              f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (rms {1e3 * b['bed_height_rms']:.2f} mm)")
+              f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (spectral), "
+              f"{_num(b['bed_height_period_crossings_s'], '.3g', ' s')} over {b['bed_height_cycles']} cycles (mean crossings), "
+              f"rms {1e3 * b['bed_height_rms']:.2f} mm")
         for key, r in summary["ratio"].items():
             q = r["per_particle_quartiles"]
             print(f"  {key:>24}: <F_DEM,z>/<F_DNS,z> = {r['mean_ratio']:.3f}  (per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import fluidbed_jax as fb
-from fluidbed_jax.analysis import analyze, analyze_snapshot, bed_statistics, coarse_shape, dominant_period, plot_analysis
+from fluidbed_jax.analysis import analyze, analyze_snapshot, bed_statistics, coarse_shape, crossing_period, dominant_period, plot_analysis
 from fluidbed_jax.closures.drag import drag_force
 from fluidbed_jax.grid import Grid
 from fluidbed_jax.xdmf import write_xdmf
@@ -102,6 +102,14 @@ def test_dominant_period_of_a_noisy_tone(f):
     assert math.isnan(dominant_period(t[:5], x[:5])[0])
     slow = np.sin(2 * np.pi * 3.0 * t)  # 1.5 periods: not resolved
     assert math.isnan(dominant_period(t, slow)[0])
+    # the mean-crossing period: each crossing time is off by ~noise / slope = 0.2 / (2 pi) ~ 3 % of a
+    # period (1 sigma); the difference of the first and last, over n >= 2 periods: ~2 % (1 sigma), 5 %
+    cp, n = crossing_period(t, x)
+    assert n >= 2 and cp == pytest.approx(1.0 / f, rel=0.05)
+    # 1.5 periods, no noise: one full cycle; detrending a non-integer number of periods shifts the
+    # two crossings by different amounts (+2.9 % here), hence 4 %
+    cp, n = crossing_period(t, np.sin(2 * np.pi * 3.0 * t + 5.34))
+    assert n == 1 and cp == pytest.approx(1 / 3.0, rel=0.04)
 
 
 def test_xdmf_sidecar_points_at_real_datasets(tiny_run):
