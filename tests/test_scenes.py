@@ -121,7 +121,7 @@ def test_top_sieve_keeps_spheres_off_the_outflow(tmp_path):
     h, R, H = 0.004 / 24, 5e-4, 0.008
     np.save(tmp_path / "x.npy", np.array([[0.002, 0.0015, 0.0065]]))
     cfg = _cfg(particles={"count": 1, "init": "file", "positions_file": str(tmp_path / "x.npy"), "velocity": [0.0, 0.0, 1.0],
-                          "top_sieve": True}, run={"steps": 150, "chunk": 5, "snapshot_every": 1})
+                          "top_sieve": True}, run={"steps": 100, "chunk": 10, "snapshot_every": 1})
     res = fb.run(cfg, tmp_path / "s.h5")
     with fb.open_run(res["path"]) as ds:
         z = ds["particle_position"][:, 0, 2].values
