@@ -185,8 +185,9 @@ def crossing_period(t, x):
 def bed_statistics(run_path, *, t_start=0.0) -> dict:
     """Time statistics of a bed run's diagnostics from ``t_start`` on: mean and standard deviation of
     each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
-    also as fractions of the bed's buoyant weight, and the period and rms amplitude of the bed-height
-    oscillation (:func:`dominant_period` of ``bed_height_mean``)."""
+    also as fractions of the bed's buoyant weight (``None`` without weight), and the period and rms
+    amplitude of the bed-height oscillation (:func:`dominant_period` and :func:`crossing_period` of
+    ``bed_height_mean``)."""
     with open_run(run_path) as ds:
         if "bed_height_mean" not in ds:
             raise RunFileError(f"run file {str(run_path)!r}: has no bed diagnostics (not a particle run)")

@@ -226,8 +226,9 @@ class Config:
         mesh there (a wall for the spheres, none for the gas)."""
         size = list(self.domain.size)
         if self.particles.top_sieve and self.fluid.enabled:
-            width = {"roma3": 3, "peskin4": 4}[self.ib.kernel]
-            gap = sieve_gap(width, self.ib.retraction)
+            from .ib.kernels import KERNELS  # lazy: config loading stays free of jax
+
+            gap = sieve_gap(KERNELS[self.ib.kernel][1], self.ib.retraction)
             for a, (lo, hi) in enumerate(self.bc):
                 if hi == "outflow":
                     size[a] -= gap * self.spacing[a]

@@ -15,8 +15,9 @@ inner fluid):
 
 A sphere whose markers' kernel support reaches an outflow face is flagged ``escaped`` (the run stops
 with its id): a sphere lifted through the outflow of a first cpu_bed run received an IB force of
-1e5 times its weight within a few steps (the outflow's even mirror image adds the weights of a marker
-and its image, so the forcing overshoots there), and a sphere at the outflow is leaving the box anyway.
+1e5 times its weight within a few steps (a likely cause, not isolated: the outflow's even mirror image
+adds the weights of a marker and its image, so the forcing overshoots there), and a sphere at the
+outflow is leaving the box anyway.
 
 ``BedState.force`` is ``F_h``: the gas–solid force on each sphere *without* the hydrostatic buoyancy
 ``-rho_f V_p g``. The a-priori DEM comparison adds it back where a closure's convention needs it.

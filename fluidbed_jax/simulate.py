@@ -30,6 +30,7 @@ from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
 from .particles import did_escape, did_overflow, faces_from_bc, overflow_reasons, reallocate
+from .particles.state import wall_faces
 from .scene import Scene, particle_faces, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
@@ -237,8 +238,7 @@ def _add_sieve_walls(cfg: Config, stored: dict, arrays: dict) -> dict:
         return arrays
     if old_sieve:
         raise io.RunFileError("--restart: particles.top_sieve may be added on restart, not removed (spheres may rest on it)")
-    walls = lambda faces: [(a, k) for a in range(3) for k in range(2) if faces[a][k] == "wall"]  # noqa: E731
-    old_walls, new_walls = walls(faces_from_bc(cfg.bc)), walls(particle_faces(cfg))
+    old_walls, new_walls = wall_faces(faces_from_bc(cfg.bc)), wall_faces(particle_faces(cfg))
     keep = [new_walls.index(w) for w in old_walls]
     out = dict(arrays)
     for name, arr in arrays.items():

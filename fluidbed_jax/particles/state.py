@@ -39,6 +39,12 @@ OVERFLOW_BITS = {
 }
 
 
+def wall_faces(faces) -> tuple:
+    """The wall faces of per-axis ``(lo, hi)`` contact kinds as ``(axis, side)``, in the order the
+    wall arrays of :class:`ParticleState` use: by axis, then side."""
+    return tuple((a, s) for a in range(3) for s in range(2) if faces[a][s] == WALL)
+
+
 def faces_from_bc(bc):
     """Map the fluid grid's per-face kinds (``periodic/wall/inflow/outflow``) to contact faces:
     inflow (the distributor plate) and wall -> ``"wall"``, outflow -> ``"open"``."""
@@ -124,7 +130,7 @@ class ParticleScene:
     @property
     def walls(self) -> tuple:
         """Static list of wall faces as ``(axis, side)``, side 0 = low face (x_a = 0), 1 = high."""
-        return tuple((a, s) for a in range(3) for s in range(2) if self.faces[a][s] == WALL)
+        return wall_faces(self.faces)
 
     @property
     def cutoff(self) -> float:
