@@ -203,6 +203,19 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
     return arrays, config
 
 
+def update_config(path: Path, config: dict) -> None:
+    """Store the config a restart runs with as the run's ``config`` attr; a different earlier one moves to
+    ``previous_configs`` (a JSON list, oldest first), so the file names every config that made it."""
+    with h5netcdf.File(path, "a") as f:
+        old = f.attrs["config"]
+        new = json.dumps(config)
+        if old == new:
+            return
+        prev = json.loads(f.attrs["previous_configs"]) if "previous_configs" in f.attrs else []
+        f.attrs["previous_configs"] = json.dumps(prev + [json.loads(old)])
+        f.attrs["config"] = new
+
+
 def copy_run_file(src: Path, dst: Path) -> None:
     if Path(dst).exists():
         raise RunFileError(f"output {str(dst)!r} exists: choose another --out")

@@ -230,23 +230,30 @@ def state_from_arrays(arrays: dict, template):
 _RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("particles", "top_sieve")}
 
 
-def _add_sieve_walls(cfg: Config, stored: dict, arrays: dict) -> dict:
+def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
     """A sieve added on restart: insert an empty contact history (zeros) for each new sphere wall,
-    at its place in the wall order (:attr:`ParticleScene.walls`: by axis, then side)."""
-    old_sieve = bool(stored.get("particles", {}).get("top_sieve", False))
-    if old_sieve == cfg.particles.top_sieve or not cfg.has_particles:
+    at its place in the wall order (:attr:`ParticleScene.walls`: by axis, then side).
+
+    Decided from the checkpoint's wall histories, not from the run file's first config: a sieve
+    added on an earlier restart is already there."""
+    hist = {k: np.asarray(a) for k, a in arrays.items() if k.startswith("particles_wall_")}
+    if not cfg.has_particles or not hist:
         return arrays
-    if old_sieve:
-        raise io.RunFileError("--restart: particles.top_sieve may be added on restart, not removed (spheres may rest on it)")
-    old_walls, new_walls = wall_faces(faces_from_bc(cfg.bc)), wall_faces(particle_faces(cfg))
-    keep = [new_walls.index(w) for w in old_walls]
+    have = next(iter(hist.values())).shape[1]
+    plain, want = wall_faces(faces_from_bc(cfg.bc)), wall_faces(particle_faces(cfg))
+    if have == len(want):
+        return arrays
+    if not cfg.particles.top_sieve or have != len(plain):
+        raise io.RunFileError(
+            f"--restart: the checkpoint's spheres have {have} walls, the config {len(want)}: particles.top_sieve "
+            "may be added on restart, not removed (spheres may rest on it)"
+        )
+    keep = [want.index(w) for w in plain]
     out = dict(arrays)
-    for name, arr in arrays.items():
-        if name.startswith("particles_wall_"):
-            arr = np.asarray(arr)
-            full = np.zeros((arr.shape[0], len(new_walls)) + arr.shape[2:], arr.dtype)
-            full[:, keep] = arr
-            out[name] = full
+    for name, arr in hist.items():
+        full = np.zeros((arr.shape[0], len(want)) + arr.shape[2:], arr.dtype)
+        full[:, keep] = arr
+        out[name] = full
     return out
 
 
@@ -317,7 +324,7 @@ def run(
     if restart is not None:
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)
-        arrays = _add_sieve_walls(cfg, stored, arrays)
+        arrays = _add_sieve_walls(cfg, arrays)
         scene = _restart_scene(cfg, arrays, attrs)
         state = state_from_arrays(arrays, _template(cfg, scene, arrays))
         path = Path(out) if out is not None else Path(restart)
@@ -342,6 +349,8 @@ def run(
     total = cfg.run.steps
     if start_step > total:
         raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {total}")
+    if restart is not None:
+        io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
 
     def record(state, chunk_index, final, d):
         t, s = (float(x) for x in clock(state))

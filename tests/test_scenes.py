@@ -5,6 +5,7 @@ no IB code without spheres, no stencil evaluation for fixed spheres, no neighbou
 sphere, no fluid arrays without fluid.
 """
 
+import json
 import jax
 import numpy as np
 import pytest
@@ -148,10 +149,17 @@ def test_restart_may_add_the_sieve(tmp_path):
     xcfg = _cfg(particles={"count": 12, "region": [0, 0, 0, 0.0035, 0.003, 0.004]},
                 boundary={"x_lo": "inflow", "x_hi": "outflow", "z_lo": "wall", "z_hi": "wall"})
     old = {"particles_wall_age": np.arange(5)[None, :].repeat(12, 0) + 1}
-    new = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), xcfg.to_dict(), old)["particles_wall_age"]
+    new = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), old)["particles_wall_age"]
     np.testing.assert_array_equal(new[0], [1, 0, 2, 3, 4, 5])  # walls (x lo, x hi = sieve, y lo, y hi, z lo, z hi)
     with pytest.raises(fb.RunFileError, match="added on restart, not removed"):
-        fb.simulate._add_sieve_walls(xcfg, xcfg.replace({"particles.top_sieve": True}).to_dict(), old)
+        fb.simulate._add_sieve_walls(xcfg, {"particles_wall_age": new})
+    # a second restart finds the sieve in the checkpoint (the run file's config now records it)
+    fb.run(sieve.replace({"run.steps": 30}), restart=tmp_path / "r2.h5")
+    again, stored = fb.io.read_checkpoint(tmp_path / "r2.h5")
+    assert again["particles_wall_age"].shape == (12, 6) and int(again["fluid_step"]) == 30
+    assert stored["particles"]["top_sieve"] and stored["run"]["steps"] == 30
+    prev = json.loads(fb.open_run(tmp_path / "r2.h5").attrs["previous_configs"])
+    assert [c["run"]["steps"] for c in prev] == [10, 20] and not prev[0]["particles"]["top_sieve"]
     with pytest.raises(fb.RunFileError, match="particles.top_sieve may change"):
         fb.run(cfg.replace({"run.steps": 20, "fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5", out=tmp_path / "r3.h5")
 

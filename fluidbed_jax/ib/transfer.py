@@ -199,6 +199,10 @@ def spread(values, st: Stencil, grid: Grid, shape):
     """``f_ijk = sum_l phi phi phi values_l`` (the caller folds in ``dV_l / h^3``): field of ``shape``."""
     W = st.width
     pshape = tuple(n + lo + hi for n, (lo, hi) in zip(shape, _pad_widths(grid, W)))
+    # materialise the marker values: otherwise XLA fuses their producer (the slip, with the whole
+    # interpolation behind it) into the W^3-fold broadcast and recomputes it for every window point
+    # (measured in configs/cpu_bed.toml: 3 x 14 ms of a 125 ms step)
+    values = lax.optimization_barrier(values)
     upd = _outer(st.spread_weight) * values[:, None, None, None]
     out = lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, _SCATTER_DIMS)
     return _unpad(out, grid, W, shape, st.component)
