@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from ..grid import Grid
 from .markers import MarkerLayout
-from .transfer import interpolate, make_stencils, spread
+from .transfer import interpolate, make_stencils, materialised, spread
 
 
 def marker_offsets(layout: MarkerLayout, radius, h, orientation=None, dtype=jnp.float32):
@@ -61,7 +61,8 @@ def direct_forcing(vel, stencils, target, iterations: int, vol_ratio, grid: Grid
     incr = [jnp.zeros(target.shape[0], vel[0].dtype) for _ in range(3)]
     for _ in range(iterations):
         for c in range(3):
-            slip = target[:, c] - interpolate(vel[c], stencils[c], grid)
+            # computed once (materialised): the spread and the force sums read it many times
+            slip = materialised(target[:, c] - interpolate(vel[c], stencils[c], grid), stencils[c].corner[0, 0] >= 0)
             vel[c] = vel[c] + spread(slip * vol_ratio, stencils[c], grid, grid.component_shape(c))
             incr[c] = incr[c] + slip
     return tuple(vel), jnp.stack(incr, axis=-1)

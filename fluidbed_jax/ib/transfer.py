@@ -99,7 +99,8 @@ def make_stencils(X, grid: Grid, kernel: str = "roma3") -> tuple[Stencil, Stenci
         sup = [_axis_support(X[:, a], a, c, grid, phi, width) for a in range(3)]
         corner = jnp.stack([s[0] for s in sup], axis=1)
         out.append(Stencil(corner=corner, interp_weight=tuple(s[1] for s in sup), spread_weight=tuple(s[2] for s in sup), component=c))
-    return tuple(out)
+    # computed once: otherwise XLA:CPU rebuilds the marker positions and weights inside each transfer
+    return materialised(tuple(out), out[0].corner[0, 0] >= 0)
 
 
 def _outer(w):
@@ -190,6 +191,22 @@ def interpolate(field, st: Stencil, grid: Grid):
     return acc
 
 
+def materialised(x, guard):
+    """``x`` (an array or a pytree of arrays), computed once into memory before its consumers read it.
+
+    XLA:CPU fuses cheap producers into their consumers and, where a consumer reads each element
+    several times, recomputes the producer for every read: the spread's update tensor broadcasts each
+    marker's slip over ``W^3`` window points, and the slip (with the whole interpolation behind it)
+    was recomputed for each of them, and again for the sphere force and torque. ``lax.
+    optimization_barrier`` does not stop it (XLA:CPU removes barriers before fusion); XLA never fuses
+    across a conditional, so the values pass through one. ``guard`` must be true (here a window
+    corner, never negative: corners are clipped or wrapped into the padded field); the other branch
+    exists only so that the conditional is not simplified away. Measured with
+    ``benchmarks/bed_step.py`` (the bed step against the same step without it, in one process).
+    """
+    return lax.cond(guard, lambda v: v, lambda v: jax.tree_util.tree_map(jnp.zeros_like, v), x)
+
+
 _SCATTER_DIMS = lax.ScatterDimensionNumbers(
     update_window_dims=(1, 2, 3), inserted_window_dims=(), scatter_dims_to_operand_dims=(0, 1, 2)
 )
@@ -199,10 +216,6 @@ def spread(values, st: Stencil, grid: Grid, shape):
     """``f_ijk = sum_l phi phi phi values_l`` (the caller folds in ``dV_l / h^3``): field of ``shape``."""
     W = st.width
     pshape = tuple(n + lo + hi for n, (lo, hi) in zip(shape, _pad_widths(grid, W)))
-    # materialise the marker values: otherwise XLA fuses their producer (the slip, with the whole
-    # interpolation behind it) into the W^3-fold broadcast and recomputes it for every window point
-    # (measured in configs/cpu_bed.toml: 3 x 14 ms of a 125 ms step)
-    values = lax.optimization_barrier(values)
     upd = _outer(st.spread_weight) * values[:, None, None, None]
     out = lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, _SCATTER_DIMS)
     return _unpad(out, grid, W, shape, st.component)

@@ -1,0 +1,115 @@
+"""Time of one fluidized-bed step from a config, broken into its parts, with a reference run in the same process.
+
+    python benchmarks/bed_step.py [--config configs/cpu_bed.toml] [--from runs/cpu_bed.h5] [--steps 10] [--repeats 7]
+
+Variants, each a jit-compiled ``lax.scan`` of ``--steps`` steps (compile time reported apart), timed
+interleaved (one call of each per round, ``--repeats`` rounds) so that the machine's load drifts
+over all of them alike; medians and the ratio to the reference:
+
+* ``bed``: the step as the run driver compiles it (fluid + IB + particles);
+* ``bed_fused_values``: the same with the stencils and the marker slip left to XLA's fusion (the
+  code before ``ib.transfer.materialised``): the reference;
+* ``fluid``: the fluid step alone on the same grid;
+* ``particles``: the particle advance alone (collisions, zero hydrodynamic force).
+
+The state is the checkpoint of ``--from`` (a fluidized bed) or the config's initial state. Hours per
+simulated second = ms/step x (1 / dt) / 3.6e6. Writes benchmarks/results/bed_step.json.
+"""
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from fluidbed_jax import io, simulate
+from fluidbed_jax.config import load_config
+from fluidbed_jax.fluid.step import make_fluid_step
+from fluidbed_jax.ib import forcing, transfer
+from fluidbed_jax.particles import make_advance
+from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+
+
+def _scan(step, n):
+    return jax.jit(lambda s, p: jax.lax.scan(lambda s, _: (step(s, p), None), s, None, length=n)[0])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default="configs/cpu_bed.toml")
+    ap.add_argument("--from", dest="src", default=None, help="run file whose checkpoint is the state (default: the config's initial state)")
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--out", default="benchmarks/results/bed_step.json")
+    a = ap.parse_args(argv)
+    cfg = load_config(a.config)
+    if a.src:
+        arrays, _, attrs = io.read_checkpoint(a.src, with_attrs=True)
+        arrays = simulate._add_sieve_walls(cfg, arrays)
+        scene = simulate._restart_scene(cfg, arrays, attrs)
+        state = simulate.state_from_arrays(arrays, simulate._template(cfg, scene, arrays))
+    else:
+        scene = scene_from_config(cfg)
+        state = initial_state(cfg, scene)
+    if scene.kind != "bed":
+        sys.exit(f"bed_step.py: {a.config} is a {scene.kind!r} scene; this benchmark needs free spheres in a fluid")
+    params = params_from_config(cfg, scene)
+    n = a.steps
+    dt = float(cfg.run.dt)
+    zero = jnp.zeros_like(state.particles.pos)
+    advance = make_advance(scene.particles)
+    fluid_step = make_fluid_step(scene.grid, scene.dtype, viscous=scene.viscous, poisson=scene.poisson)
+
+    variants = {}
+    variants["bed"] = (_scan(make_step(scene), n), (state, params))
+    keep = transfer.materialised
+    forcing.materialised = transfer.materialised = lambda x, guard: x  # trace the reference with the old fusion
+    try:
+        variants["bed_fused_values"] = (_scan(make_step(scene), n), (state, params))
+        t0 = time.perf_counter()
+        ref = variants["bed_fused_values"][0].lower(state, params).compile()
+        ref_compile_s = time.perf_counter() - t0
+    finally:
+        forcing.materialised = transfer.materialised = keep
+    variants["fluid"] = (_scan(fluid_step, n), (state.fluid, params.fluid))
+    p_dt = params.fluid.dt
+    variants["particles"] = (_scan(lambda s, p: advance(s, p, zero, zero, p_dt), n), (state.particles, params.particles))
+
+    compiled, compile_s = {}, {}
+    for k, (fn, args) in variants.items():
+        t0 = time.perf_counter()
+        compiled[k] = ref if k == "bed_fused_values" else fn.lower(*args).compile()
+        compile_s[k] = ref_compile_s if k == "bed_fused_values" else time.perf_counter() - t0
+        jax.block_until_ready(compiled[k](*args))
+    runs = {k: [] for k in variants}
+    for _ in range(a.repeats):
+        for k, c in compiled.items():
+            args = variants[k][1]
+            t0 = time.perf_counter()
+            jax.block_until_ready(c(*args))
+            runs[k].append((time.perf_counter() - t0) / n)
+    ms = {k: 1e3 * statistics.median(v) for k, v in runs.items()}
+    out = {
+        "config": a.config, "state_from": a.src or "initial state", "grid": list(scene.grid.shape),
+        "spheres": scene.particles.n, "markers_per_sphere": scene.ib.layout.count, "dt": dt,
+        "steps_per_call": n, "repeats": a.repeats,
+        "ms_per_step": ms, "all_ms": {k: [1e3 * x for x in v] for k, v in runs.items()},
+        "compile_s": compile_s,
+        "speedup_vs_fused_values": ms["bed_fused_values"] / ms["bed"],
+        "ib_share": 1.0 - (ms["fluid"] + ms["particles"]) / ms["bed"],
+        "hours_per_simulated_second": ms["bed"] / dt / 3.6e6,
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(out, indent=1))
+    for k in variants:
+        print(f"{k:18s} {ms[k]:8.2f} ms/step (min {1e3 * min(runs[k]):.2f}), compile {compile_s[k]:.1f} s")
+    print(f"bed step vs the fused-values reference: x{out['speedup_vs_fused_values']:.2f}; IB share {out['ib_share']:.0%}; "
+          f"{out['hours_per_simulated_second']:.2f} h per simulated second (dt = {dt:g} s)")
+
+
+if __name__ == "__main__":
+    main()
