@@ -94,9 +94,13 @@ def _axis_support(x, axis: int, c: int, grid: Grid, phi, width: int):
 def make_stencils(X, grid: Grid, kernel: str = "roma3") -> tuple[Stencil, Stencil, Stencil]:
     """Stencils of markers ``X`` ``(M, 3)`` (m) for the three velocity components."""
     phi, width, _ = _kernel(kernel)
-    out = []
+    out, cache = [], {}
     for c in range(3):
-        sup = [_axis_support(X[:, a], a, c, grid, phi, width) for a in range(3)]
+        # along axis a the supports of the two components tangential to it are the same (cell centres)
+        for a in range(3):
+            if (a, a == c) not in cache:
+                cache[(a, a == c)] = _axis_support(X[:, a], a, c, grid, phi, width)
+        sup = [cache[(a, a == c)] for a in range(3)]
         corner = jnp.stack([s[0] for s in sup], axis=1)
         out.append(Stencil(corner=corner, interp_weight=tuple(s[1] for s in sup), spread_weight=tuple(s[2] for s in sup), component=c))
     # computed once: otherwise XLA:CPU rebuilds the marker positions and weights inside each transfer
