@@ -1,6 +1,6 @@
 """Time of one fluidized-bed step from a config, broken into its parts, with a reference run in the same process.
 
-    python benchmarks/bed_step.py [--config configs/cpu_bed.toml] [--from runs/cpu_bed.h5] [--steps 10] [--repeats 7]
+    python benchmarks/bed_step.py [--config configs/cpu_bed.toml] [--from runs/cpu_bed.h5] [--steps 100] [--repeats 3]
 
 Variants, each a jit-compiled ``lax.scan`` of ``--steps`` steps (compile time reported apart), timed
 interleaved (one call of each per round, ``--repeats`` rounds) so that the machine's load drifts
@@ -42,8 +42,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/cpu_bed.toml")
     ap.add_argument("--from", dest="src", default=None, help="run file whose checkpoint is the state (default: the config's initial state)")
-    ap.add_argument("--steps", type=int, default=10)
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/bed_step.json")
     a = ap.parse_args(argv)
     cfg = load_config(a.config)
