@@ -158,7 +158,8 @@ def test_restart_may_add_the_sieve(tmp_path):
     again, stored = fb.io.read_checkpoint(tmp_path / "r2.h5")
     assert again["particles_wall_age"].shape == (12, 6) and int(again["fluid_step"]) == 30
     assert stored["particles"]["top_sieve"] and stored["run"]["steps"] == 30
-    prev = json.loads(fb.open_run(tmp_path / "r2.h5").attrs["previous_configs"])
+    with fb.open_run(tmp_path / "r2.h5") as ds:
+        prev = json.loads(ds.attrs["previous_configs"])
     assert [c["run"]["steps"] for c in prev] == [10, 20] and not prev[0]["particles"]["top_sieve"]
     with pytest.raises(fb.RunFileError, match="particles.top_sieve may change"):
         fb.run(cfg.replace({"run.steps": 20, "fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5", out=tmp_path / "r3.h5")
