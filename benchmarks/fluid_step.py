@@ -1,13 +1,15 @@
 """Fluid step speed: compile time and steady ns/cell/step, ours (paper boundaries) vs jax-cfd (periodic).
 
-    python benchmarks/fluid_step.py [--grids 64,64,64 128,128,128 96,36,272] [--repeats 5] [--steps 4]
+    python benchmarks/fluid_step.py [--grids 64,64,64 128,128,128 96,36,272] [--repeats 5] [--rounds 9] [--steps 4]
 
 Prints a markdown table and writes benchmarks/results/fluid_step.json. Ours: walls on four sides,
 uniform inflow at the bottom, constant-pressure outflow at the top (the paper's box), explicit AB2
 step (plus Crank–Nicolson and the all-periodic FFT variant for the scheme choices). jax-cfd:
 ``semi_implicit_navier_stokes`` with its defaults (van Leer advection, forward Euler, fast-diagonal
 pressure), periodic, in the same process. Times are medians over ``repeats`` calls of a
-``lax.scan`` of ``steps`` steps, divided by ``steps``.
+``lax.scan`` of ``steps`` steps, divided by ``steps``. Our explicit step and jax-cfd's are timed
+interleaved (one call of each per round), so that the machine's load drifts over both alike; the
+speed-up is the median of the per-round ratios.
 """
 
 import argparse
@@ -23,7 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import copy_bandwidth, time_jitted  # noqa: E402
+from _timing import compiled, copy_bandwidth, interleaved, time_jitted  # noqa: E402
 
 from fluidbed_jax.fluid.poisson import PressureSolver  # noqa: E402
 from fluidbed_jax.fluid.step import FluidParams, make_fluid_step, zero_state  # noqa: E402
@@ -43,6 +45,8 @@ def ours(shape, dtype, bc, viscous, poisson, steps, repeats):
     st = type(st)(vel=tuple(jnp.asarray(0.1 * rng.standard_normal(u.shape), dtype) for u in st.vel), p=st.p,
                   tendency=st.tendency, time=st.time, step=st.step)
     fn = jax.jit(lambda s, p: jax.lax.scan(lambda s, _: (step(s, p), None), s, None, length=steps)[0])
+    if repeats is None:  # compiled, for interleaved timing
+        return compiled(fn, st, params)
     c, t, _ = time_jitted(fn, st, params, repeats=repeats)
     return c, t / steps
 
@@ -55,7 +59,7 @@ def poisson_only(shape, dtype, bc, method, repeats):
     return t
 
 
-def jax_cfd(shape, dtype, steps, repeats):
+def jax_cfd(shape, dtype, steps):
     import jax_cfd.base as cfd
 
     grid = cfd.grids.Grid(shape, domain=tuple((0.0, 2 * np.pi) for _ in shape))
@@ -68,8 +72,7 @@ def jax_cfd(shape, dtype, steps, repeats):
     dt = 1e-3
     step = cfd.equations.semi_implicit_navier_stokes(density=1.0, viscosity=1e-3, dt=dt, grid=grid)
     fn = jax.jit(cfd.funcutils.repeated(step, steps))
-    c, t, _ = time_jitted(fn, v0, repeats=repeats)
-    return c, t / steps
+    return compiled(fn, v0)
 
 
 def main():
@@ -77,6 +80,7 @@ def main():
     ap.add_argument("--grids", nargs="+", default=["64,64,64", "128,128,128", "96,36,272"])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--rounds", type=int, default=9, help="interleaved rounds of ours vs jax-cfd")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "fluid_step.json"))
     args = ap.parse_args()
     rows = []
@@ -87,8 +91,13 @@ def main():
             row = {"grid": "x".join(map(str, shape)), "precision": dname, "cells": n}
             bw = copy_bandwidth(shape, dtype)
             row["copy_GBps"] = bw / 1e9
-            c, t = ours(shape, dtype, BED_BC, "explicit", "dense", args.steps, args.repeats)
-            row.update(ours_compile_s=c, ours_ns=t / n * 1e9, ours_ms=t * 1e3)
+            ours_fn = ours(shape, dtype, BED_BC, "explicit", "dense", args.steps, None)
+            cfd_fn = jax_cfd(shape, dtype, args.steps)
+            t, ratio = interleaved({"ours": ours_fn, "jaxcfd": cfd_fn}, args.rounds)
+            t = {k: v / args.steps for k, v in t.items()}
+            row.update(ours_compile_s=ours_fn[2], ours_ns=t["ours"] / n * 1e9, ours_ms=t["ours"] * 1e3)
+            row.update(jaxcfd_compile_s=cfd_fn[2], jaxcfd_ns=t["jaxcfd"] / n * 1e9, jaxcfd_ms=t["jaxcfd"] * 1e3)
+            row["speedup_vs_jaxcfd"] = ratio["jaxcfd"]["ours"]
             c, t = ours(shape, dtype, BED_BC, "crank-nicolson", "dense", args.steps, args.repeats)
             row.update(ours_cn_ns=t / n * 1e9)
             c, t = ours(shape, dtype, PER_BC, "explicit", "fft", args.steps, args.repeats)
@@ -96,9 +105,6 @@ def main():
             row["poisson_dense_bed_ms"] = poisson_only(shape, dtype, BED_BC, "dense", args.repeats) * 1e3
             row["poisson_dense_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "dense", args.repeats) * 1e3
             row["poisson_fft_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "fft", args.repeats) * 1e3
-            c, t = jax_cfd(shape, dtype, args.steps, args.repeats)
-            row.update(jaxcfd_compile_s=c, jaxcfd_ns=t / n * 1e9, jaxcfd_ms=t * 1e3)
-            row["speedup_vs_jaxcfd"] = row["jaxcfd_ns"] / row["ours_ns"]
             # Bandwidth bound: the state (u, v, w, p and three AB2 tendencies) read once and written once.
             itemsize = np.dtype(dname).itemsize
             bytes_cell = 14 * itemsize

@@ -23,8 +23,8 @@ Morinishi et al. 1998 on uniform grids).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ..grid import FACE_NAMES, INFLOW, OUTFLOW, PERIODIC, WALL, Grid
 
@@ -38,40 +38,37 @@ def _take(x, axis, start, stop):
 def _pad(x, signs, grid: Grid):
     """One ghost layer on every side: ``sign * edge value`` along bounded axes, wrap along periodic ones.
 
-    Built as one edge-pad times per-axis sign vectors, then the periodic ghost planes overwritten in
-    place; on XLA:CPU a padded Laplacian takes 2.7 ms instead of 22 ms at 128^3 (benchmarks/RESULTS.md).
-    Ghost corners are consistent with padding the axes one after another.
+    Same values as padding axis 0, then 1, then 2 one after another (ghost corners included), but
+    in one copy of the array: a zero pad, then the six ghost planes written in place. The planes are
+    built from ``x``'s boundary planes (small arrays), never read back from the padded array, so
+    that XLA can update it in place. On XLA:CPU the per-axis concatenates of an edge pad were a
+    fifth of the float64 step on 96 x 36 x 272 (benchmarks/RESULTS.md).
     """
-    P = jnp.pad(x, 1, mode="edge")
+    P = jax.lax.pad(x, jnp.zeros((), x.dtype), [(1, 1, 0)] * 3)
     for a in range(3):
-        if grid.periodic(a):
-            continue
-        lo, hi = signs[a]
-        if lo == 1.0 and hi == 1.0:
-            continue
-        m = np.ones(x.shape[a] + 2, dtype=np.dtype(x.dtype))
-        m[0], m[-1] = lo, hi
-        shape = [1, 1, 1]
-        shape[a] = -1
-        P = P * m.reshape(shape)
-    for a in range(3):
-        if grid.periodic(a):
-            n = x.shape[a]
-            P = _set_plane(P, a, 0, _plane(P, a, n))
-            P = _set_plane(P, a, n + 1, _plane(P, a, 1))
+        n = x.shape[a]
+        for side in (0, 1):
+            if grid.periodic(a):
+                g = _take(x, a, n - 1, n) if side == 0 else _take(x, a, 0, 1)
+            else:
+                g = signs[a][side] * (_take(x, a, 0, 1) if side == 0 else _take(x, a, n - 1, n))
+            g = _pad_axes(g, signs, grid, range(a))  # its ghosts along the axes padded before a
+            start = [0 if b < a else 1 for b in range(3)]
+            start[a] = 0 if side == 0 else n + 1
+            P = jax.lax.dynamic_update_slice(P, g, start)
     return P
 
 
-def _plane(P, a, i):
-    idx = [slice(None)] * 3
-    idx[a] = slice(i, i + 1)
-    return P[tuple(idx)]
-
-
-def _set_plane(P, a, i, value):
-    idx = [slice(None)] * 3
-    idx[a] = slice(i, i + 1)
-    return P.at[tuple(idx)].set(value)
+def _pad_axes(x, signs, grid: Grid, axes):
+    """Pad ``x`` by one ghost layer along ``axes``, one after another (used on boundary planes)."""
+    for a in axes:
+        n = x.shape[a]
+        if grid.periodic(a):
+            lo, hi = _take(x, a, n - 1, n), _take(x, a, 0, 1)
+        else:
+            lo, hi = signs[a][0] * _take(x, a, 0, 1), signs[a][1] * _take(x, a, n - 1, n)
+        x = jnp.concatenate([lo, x, hi], axis=a)
+    return x
 
 
 def _interior(x):
@@ -186,26 +183,29 @@ def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity):
 
     wall: 0; inflow: ``inflow_velocity`` directed into the domain; outflow: zero normal gradient
     (copy of the first interior face; the projection then corrects it to conserve mass).
+    Written as selects on the face index rather than in-place plane updates, so that XLA fuses it
+    into the pass that computes ``u`` (an update of planes cost a whole extra pass on XLA:CPU).
     """
     if grid.periodic(c):
         return u
     n = u.shape[c]
+    shape = [1, 1, 1]
+    shape[c] = n
+    i = jax.lax.broadcasted_iota(jnp.int32, tuple(shape), c)
+    out = u
     for side, kind in enumerate(grid.bc[c]):
         idx = 0 if side == 0 else n - 1
-        nb = 1 if side == 0 else n - 2
-        sl = [slice(None)] * 3
-        sl[c] = idx
-        sl = tuple(sl)
         if kind == WALL:
-            u = u.at[sl].set(0.0)
+            value = jnp.zeros((), u.dtype)
         elif kind == INFLOW:
-            sign = 1.0 if side == 0 else -1.0
-            u = u.at[sl].set(sign * inflow_velocity)
+            value = jnp.asarray((1.0 if side == 0 else -1.0) * inflow_velocity, u.dtype)
         elif kind == OUTFLOW:
-            sn = [slice(None)] * 3
-            sn[c] = nb
-            u = u.at[sl].set(u[tuple(sn)])
-    return u
+            nb = 1 if side == 0 else n - 2
+            value = _take(u, c, nb, nb + 1)
+        else:
+            continue
+        out = jnp.where(i == idx, value, out)
+    return out
 
 
 def cell_centred(u, c: int, grid: Grid):

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 
 from ..grid import Grid
 from . import operators as ops
+from .._fusion import materialised
 from .poisson import FastDiagSolver, PressureSolver, velocity_line_matrices
 
 VISCOUS_SCHEMES = ("explicit", "crank-nicolson")
@@ -135,7 +136,8 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
             else:
                 du = dt * rhs
             vel.append(ops.apply_velocity_bc(state.vel[c] + du, c, grid, u_in))
-        return tuple(vel), H
+        # computed once into memory (the guard, step >= 0, is always true): fluidbed_jax._fusion
+        return materialised(tuple(vel), state.step >= 0), H
 
     def correct(vel, H, state: FluidState, params: FluidParams) -> FluidState:
         vel, phi = project(vel, params, grid, solver)
@@ -171,3 +173,4 @@ def make_fluid_step(
         return correct(vel, H, state, params)
 
     return step
+
