@@ -31,7 +31,6 @@ import dataclasses
 
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
 from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid
 
@@ -98,18 +97,15 @@ def _transform(Q0, Q1, Q2, x):
     """``x_ijk -> sum Q0_ia Q1_jb Q2_kc x_abc`` as three plain matmuls without transposes of ``x``.
 
     (axis 0: one (n0, n0) @ (n0, n1 n2) matmul; axis 1: a batched matmul over axis 0; axis 2:
-    (n0 n1, n2) @ (n2, n2)). About 2x faster on XLA:CPU than tensordot + moveaxis. ``Q1`` is the
-    axis-1 matrix repeated ``n0`` times, ``(n0, n1, n1)``: with a broadcast ``Q1[None]`` XLA rewrites
-    the batched matmul into a plain one whose output it must transpose back (two copies of ``x``).
+    (n0 n1, n2) @ (n2, n2)). About 2x faster on XLA:CPU than tensordot + moveaxis. (XLA turns the
+    broadcast batched matmul into a plain one plus a transpose back; a true batched matmul with ``Q1``
+    repeated ``n0`` times saves ~0.6 ms per transform on 96 x 36 x 272 but embeds an ``n0 n1^2``
+    constant -- 16 MB at 128^3 -- and adds ~0.5 s of compile there: not taken.)
     """
     n0, n1, n2 = x.shape
     x = (Q0 @ x.reshape(n0, n1 * n2)).reshape(n0, n1, n2)
-    x = lax.dot_general(Q1, x, (((2,), (1,)), ((0,), (0,))))
+    x = jnp.matmul(Q1[None], x)
     return (x.reshape(n0 * n1, n2) @ Q2.T).reshape(n0, n1, n2)
-
-
-def _batched(Q, n0):
-    return np.ascontiguousarray(np.broadcast_to(Q, (n0,) + Q.shape))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -137,12 +133,10 @@ class FastDiagSolver:
         return lx[:, None, None] + ly[None, :, None] + lz[None, None, :]
 
     def forward(self, r):
-        n0 = r.shape[0]
-        return _transform(self.Q[0].T, _batched(self.Q[1].T, n0), self.Q[2].T, r)
+        return _transform(self.Q[0].T, self.Q[1].T, self.Q[2].T, r)
 
     def inverse(self, r):
-        n0 = r.shape[0]
-        return _transform(self.Q[0], _batched(self.Q[1], n0), self.Q[2], r)
+        return _transform(self.Q[0], self.Q[1], self.Q[2], r)
 
     def solve(self, r, alpha, beta):
         lam = jnp.asarray(self.eigenvalue_sum(), dtype=r.dtype)

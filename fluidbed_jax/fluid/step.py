@@ -173,4 +173,3 @@ def make_fluid_step(
         return correct(vel, H, state, params)
 
     return step
-
