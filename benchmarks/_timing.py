@@ -54,3 +54,33 @@ def interleaved(variants, rounds):
     med = {k: statistics.median(v) for k, v in runs.items()}
     ratios = {a: {b: statistics.median([x / y for x, y in zip(runs[a], runs[b])]) for b in variants} for a in variants}
     return med, ratios
+
+
+def interleaved_marginal(variants, rounds, short, long):
+    """Per-step cost without the per-call cost: ``{name: (make, )}`` where ``make(n)`` gives a
+    :func:`compiled` ``n``-step scan; each round times the ``short`` and the ``long`` scan of every
+    variant, one call each, interleaved; the per-step time of a round is
+    ``(t_long - t_short) / (long - short)``, which removes what a call costs once (copying the carried
+    state into the loop, allocating outputs, dispatch).
+
+    Returns ``(median_step_s, ratios, median_call_s)``: median per-step seconds of each variant, the
+    median over rounds of the per-round ratios ``ratios[a][b] = step_a / step_b``, and the median
+    seconds of one ``long`` call (per-call cost included) for comparison.
+    """
+    if long <= short:
+        raise ValueError("interleaved_marginal: long must exceed short")
+    made = {k: {n: make(n) for n in (short, long)} for k, (make, *_) in variants.items()}
+    step = {k: [] for k in variants}
+    call = {k: [] for k in variants}
+    for _ in range(rounds):
+        for k, fns in made.items():
+            t = {}
+            for n, (c, args, *_) in fns.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(c(*args))
+                t[n] = time.perf_counter() - t0
+            step[k].append((t[long] - t[short]) / (long - short))
+            call[k].append(t[long])
+    med = {k: statistics.median(v) for k, v in step.items()}
+    ratios = {a: {b: statistics.median([x / y for x, y in zip(step[a], step[b])]) for b in variants} for a in variants}
+    return med, ratios, {k: statistics.median(v) for k, v in call.items()}

@@ -1,15 +1,23 @@
 """Fluid step speed: compile time and steady ns/cell/step, ours (paper boundaries) vs jax-cfd (periodic).
 
-    python benchmarks/fluid_step.py [--grids 64,64,64 128,128,128 96,36,272] [--repeats 5] [--rounds 9] [--steps 4]
+    python benchmarks/fluid_step.py [--grids 64,64,64 128,128,128 96,36,272] [--repeats 5] [--rounds 9]
+                                    [--steps 12] [--short-steps 2] [--precisions float32 float64]
 
 Prints a markdown table and writes benchmarks/results/fluid_step.json. Ours: walls on four sides,
 uniform inflow at the bottom, constant-pressure outflow at the top (the paper's box), explicit AB2
 step (plus Crank–Nicolson and the all-periodic FFT variant for the scheme choices). jax-cfd:
 ``semi_implicit_navier_stokes`` with its defaults (van Leer advection, forward Euler, fast-diagonal
-pressure), periodic, in the same process. Times are medians over ``repeats`` calls of a
-``lax.scan`` of ``steps`` steps, divided by ``steps``. Our explicit step and jax-cfd's are timed
-interleaved (one call of each per round), so that the machine's load drifts over both alike; the
-speed-up is the median of the per-round ratios.
+pressure), periodic, in the same process.
+
+Our explicit step and jax-cfd's are each compiled as a ``lax.scan`` of ``--short-steps`` and of
+``--steps`` steps and timed interleaved (per round one call of each of the four), so that the
+machine's load drifts over both alike. The steady per-step time of a round is the difference of the
+two scans over the difference of their lengths: it leaves out what a call costs once (copying the
+carried state into the loop -- ours carries the Adams–Bashforth tendency, 7 fields against jax-cfd's
+3 --, allocating the outputs, dispatch), which a run's 500-step chunks amortise. The speed-up is the
+median of the per-round ratios; the table also gives the per-call figure (one ``--steps`` scan over
+its steps, per-call cost included). The CN and FFT columns and the Poisson solves are medians over
+``--repeats`` calls of one scan (per-call cost included).
 """
 
 import argparse
@@ -25,7 +33,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import compiled, copy_bandwidth, interleaved, time_jitted  # noqa: E402
+from _timing import compiled, copy_bandwidth, interleaved_marginal, time_jitted  # noqa: E402
 
 from fluidbed_jax.fluid.poisson import PressureSolver  # noqa: E402
 from fluidbed_jax.fluid.step import FluidParams, make_fluid_step, zero_state  # noqa: E402
@@ -79,25 +87,38 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--grids", nargs="+", default=["64,64,64", "128,128,128", "96,36,272"])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=4)
+    ap.add_argument("--steps", type=int, default=12, help="steps of the long scan")
+    ap.add_argument("--short-steps", type=int, default=2, help="steps of the short scan (per-step time = difference / difference of steps)")
     ap.add_argument("--rounds", type=int, default=9, help="interleaved rounds of ours vs jax-cfd")
+    ap.add_argument("--precisions", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results" / "fluid_step.json"))
     args = ap.parse_args()
     rows = []
     for gs in args.grids:
         shape = tuple(int(x) for x in gs.split(","))
         n = int(np.prod(shape))
-        for dname, dtype in (("float32", jnp.float32), ("float64", jnp.float64)):
+        for dname in args.precisions:
+            dtype = {"float32": jnp.float32, "float64": jnp.float64}[dname]
             row = {"grid": "x".join(map(str, shape)), "precision": dname, "cells": n}
             bw = copy_bandwidth(shape, dtype)
             row["copy_GBps"] = bw / 1e9
-            ours_fn = ours(shape, dtype, BED_BC, "explicit", "dense", args.steps, None)
-            cfd_fn = jax_cfd(shape, dtype, args.steps)
-            t, ratio = interleaved({"ours": ours_fn, "jaxcfd": cfd_fn}, args.rounds)
-            t = {k: v / args.steps for k, v in t.items()}
-            row.update(ours_compile_s=ours_fn[2], ours_ns=t["ours"] / n * 1e9, ours_ms=t["ours"] * 1e3)
-            row.update(jaxcfd_compile_s=cfd_fn[2], jaxcfd_ns=t["jaxcfd"] / n * 1e9, jaxcfd_ms=t["jaxcfd"] * 1e3)
+            made = {}
+
+            def make_ours(k, shape=shape, dtype=dtype):
+                made[("ours", k)] = ours(shape, dtype, BED_BC, "explicit", "dense", k, None)
+                return made[("ours", k)]
+
+            def make_cfd(k, shape=shape, dtype=dtype):
+                made[("jaxcfd", k)] = jax_cfd(shape, dtype, k)
+                return made[("jaxcfd", k)]
+
+            t, ratio, per_call = interleaved_marginal({"ours": (make_ours,), "jaxcfd": (make_cfd,)}, args.rounds, args.short_steps, args.steps)
+            row.update(ours_compile_s=made[("ours", args.steps)][2], ours_ns=t["ours"] / n * 1e9, ours_ms=t["ours"] * 1e3)
+            row.update(jaxcfd_compile_s=made[("jaxcfd", args.steps)][2], jaxcfd_ns=t["jaxcfd"] / n * 1e9, jaxcfd_ms=t["jaxcfd"] * 1e3)
             row["speedup_vs_jaxcfd"] = ratio["jaxcfd"]["ours"]
+            # the same including what one call costs once, over a --steps scan (what earlier versions reported)
+            row.update(ours_call_ms=per_call["ours"] / args.steps * 1e3, jaxcfd_call_ms=per_call["jaxcfd"] / args.steps * 1e3)
+            row["speedup_per_call"] = per_call["jaxcfd"] / per_call["ours"]
             c, t = ours(shape, dtype, BED_BC, "crank-nicolson", "dense", args.steps, args.repeats)
             row.update(ours_cn_ns=t / n * 1e9)
             c, t = ours(shape, dtype, PER_BC, "explicit", "fft", args.steps, args.repeats)
@@ -115,13 +136,13 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps({"jax": jax.__version__, "cpus": os.cpu_count(), "rows": rows}, indent=1))
     print()
-    print("| grid | precision | ours compile s | ours ns/cell/step (ms/step) | CN ns/cell | periodic+FFT ns/cell | jax-cfd ns/cell/step (ms) | jax-cfd compile s | speed-up | Poisson dense bed / dense per / FFT per (ms) | copy GB/s | bound ns/cell | ours / bound |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| grid | precision | ours compile s | ours ns/cell/step (ms/step) | CN ns/cell | periodic+FFT ns/cell | jax-cfd ns/cell/step (ms) | jax-cfd compile s | speed-up | per call: ours / jax-cfd ms (speed-up) | Poisson dense bed / dense per / FFT per (ms) | copy GB/s | bound ns/cell | ours / bound |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['grid']} | {r['precision']} | {r['ours_compile_s']:.2f} | {r['ours_ns']:.1f} ({r['ours_ms']:.1f}) | {r['ours_cn_ns']:.1f} | "
             f"{r['ours_periodic_fft_ns']:.1f} | {r['jaxcfd_ns']:.1f} ({r['jaxcfd_ms']:.1f}) | {r['jaxcfd_compile_s']:.2f} | "
-            f"{r['speedup_vs_jaxcfd']:.2f}x | {r['poisson_dense_bed_ms']:.1f} / {r['poisson_dense_periodic_ms']:.1f} / {r['poisson_fft_periodic_ms']:.1f} | "
+            f"{r['speedup_vs_jaxcfd']:.2f}x | {r['ours_call_ms']:.1f} / {r['jaxcfd_call_ms']:.1f} ({r['speedup_per_call']:.2f}x) | {r['poisson_dense_bed_ms']:.1f} / {r['poisson_dense_periodic_ms']:.1f} / {r['poisson_fft_periodic_ms']:.1f} | "
             f"{r['copy_GBps']:.1f} | {r['bound_ns']:.2f} | {r['ratio_to_bound']:.1f} |"
         )
 
