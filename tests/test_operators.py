@@ -1,6 +1,7 @@
 """The direct Poisson solver inverts exactly the discrete div-grad of the projection, for every
 boundary combination; projection leaves divergence at round-off."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -34,9 +35,22 @@ def test_poisson_inverts_div_grad(name, method):
         r -= r.mean()  # compatibility: a Neumann/periodic problem needs zero-mean data
     phi = PressureSolver(g, method, np.float64)(jnp.asarray(r))
     Pp = ops.pad_scalar(phi, g)
-    dg = ops.divergence([ops.gradient(Pp, c, g) for c in range(3)], g)
+    dg = ops.divergence([ops.scalar_gradient(phi, c, g) for c in range(3)], g)
     np.testing.assert_allclose(np.asarray(dg), r, atol=1e-11 * np.abs(r).max() * max(g.shape) ** 2)
     np.testing.assert_allclose(np.asarray(ops.laplacian(Pp, g)), r, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_scalar_gradient_matches_padded_gradient(name):
+    """The step's unpadded pressure gradient gives the padded-stencil values bit for bit, ghosts included."""
+    g = _grid(CASES[name])
+    p = jnp.asarray(np.random.default_rng(2).standard_normal(g.shape))
+    Pp = ops.pad_scalar(p, g)
+    for c in range(3):
+        a = np.asarray(ops.gradient(Pp, c, g))
+        b = np.asarray(jax.jit(lambda q, c=c: ops.scalar_gradient(q, c, g))(p))
+        assert a.shape == b.shape == tuple(g.component_shape(c))
+        np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("name", CASES)

@@ -119,6 +119,33 @@ def gradient(Pp, c: int, grid: Grid):
     return (_inner(Pp, c, 1, nf + 1) - _inner(Pp, c, 0, nf)) / grid.spacing[c]
 
 
+def scalar_gradient(p, c: int, grid: Grid):
+    """:func:`gradient` of the *unpadded* cell-centred ``p`` (pressure ghost rules), same values.
+
+    The two cells beside each face are ``p`` shifted by a zero pad along ``c`` (a pad XLA fuses into
+    the consumer), with the ghost planes selected on the boundary faces: no padded copy of ``p`` is
+    written. (Concatenating the ghost planes instead is not fused by XLA:CPU: it writes the copy.)
+    """
+    n = p.shape[c]
+    shape = list(p.shape)
+    shape[c] = grid.n_faces(c)
+    face = jax.lax.broadcasted_iota(jnp.int32, shape, c)
+
+    def shifted(lo, hi):
+        cfg = [(0, 0, 0)] * 3
+        cfg[c] = (lo, hi, 0)
+        return jax.lax.pad(p, jnp.zeros((), p.dtype), cfg)
+
+    if grid.periodic(c):  # faces 0 .. n-1, face i between cells i-1 (mod n) and i
+        right = p
+        left = jnp.where(face == 0, _take(p, c, n - 1, n), shifted(1, -1))
+    else:  # faces 0 .. n
+        lo_kind, hi_kind = grid.bc[c]
+        right = jnp.where(face == n, _SCALAR_SIGN[hi_kind] * _take(p, c, n - 1, n), shifted(0, 1))
+        left = jnp.where(face == 0, _SCALAR_SIGN[lo_kind] * _take(p, c, 0, 1), shifted(1, 0))
+    return (right - left) / grid.spacing[c]
+
+
 def divergence(vel, grid: Grid):
     """Cell-centred divergence of unpadded face velocities ``(u, v, w)``."""
     out = 0.0

@@ -91,9 +91,8 @@ def project(vel, params: FluidParams, grid: Grid, solver: PressureSolver):
     """Make ``vel`` discretely divergence-free. Returns the new velocity and the pressure increment."""
     div = ops.divergence(vel, grid)
     phi = solver(div * (params.density / params.dt))
-    Pphi = ops.pad_scalar(phi, grid)
     scale = params.dt / params.density
-    vel = tuple(vel[c] - scale * ops.gradient(Pphi, c, grid) for c in range(3))
+    vel = tuple(vel[c] - scale * ops.scalar_gradient(phi, c, grid) for c in range(3))
     return vel, phi
 
 
@@ -125,12 +124,11 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         first = state.step == 0
         a1 = jnp.where(first, 1.0, 1.5).astype(dtype)
         a0 = jnp.where(first, 0.0, -0.5).astype(dtype)
-        Pp = ops.pad_scalar(state.p, grid)
         nu = params.viscosity / params.density
         u_in = params.inflow_at((state.step + 1).astype(dtype) * dt)
         vel = []
         for c in range(3):
-            rhs = a1 * H[c] + a0 * state.tendency[c] - ops.gradient(Pp, c, grid) / params.density
+            rhs = a1 * H[c] + a0 * state.tendency[c] - ops.scalar_gradient(state.p, c, grid) / params.density
             if helmholtz is not None:
                 du = helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
             else:
