@@ -31,29 +31,12 @@ def copy_bandwidth(shape, dtype, repeats=9):
 
 
 def compiled(fn, *args):
-    """``(compiled, args, compile_s)``: AOT-compiled ``fn`` for :func:`interleaved`, after one warm-up call."""
+    """``(compiled, args, compile_s)``: AOT-compiled ``fn`` for :func:`interleaved_marginal`, after one warm-up call."""
     t0 = time.perf_counter()
     c = fn.lower(*args).compile()
     compile_s = time.perf_counter() - t0
     jax.block_until_ready(c(*args))
     return c, args, compile_s
-
-
-def interleaved(variants, rounds):
-    """Time ``{name: (compiled, args, ...)}`` one call of each per round, so that load drifts over all alike.
-
-    Returns ``(median_s, ratios)``: median seconds per call of each variant, and
-    ``ratios[a][b]`` = median over rounds of ``t_a / t_b`` (the ratio measured side by side).
-    """
-    runs = {k: [] for k in variants}
-    for _ in range(rounds):
-        for k, (c, args, *_) in variants.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(c(*args))
-            runs[k].append(time.perf_counter() - t0)
-    med = {k: statistics.median(v) for k, v in runs.items()}
-    ratios = {a: {b: statistics.median([x / y for x, y in zip(runs[a], runs[b])]) for b in variants} for a in variants}
-    return med, ratios
 
 
 def interleaved_marginal(variants, rounds, short, long):
