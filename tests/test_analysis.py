@@ -41,7 +41,7 @@ def test_snapshot_with_known_answer():
     vel = tuple(np.full(g.component_shape(c), U if c == 2 else 0.0) for c in range(3))
     p = np.zeros(g.shape)
     rng = np.random.default_rng(0)
-    pos = np.array([[1e-3, 1e-3, 1.2e-3], [3e-3, 2e-3, 2.5e-3], [2e-3, 1.5e-3, 6e-3]]) + rng.uniform(-1e-4, 1e-4, (3, 3))
+    pos = np.array([[1e-3, 1e-3, 1.2e-3], [3e-3, 2e-3, 4.0e-3], [2e-3, 1.5e-3, 6e-3]]) + rng.uniform(-1e-4, 1e-4, (3, 3))
     pvel = np.zeros((3, 3))
     force = np.tile([0.0, 0.0, 3e-6], (3, 1))
     out = analyze_snapshot(vel, p, pos, pvel, force, cfg, closures=["beetstra"], filters=["exact"], solid_method="exact")
@@ -51,7 +51,26 @@ def test_snapshot_with_known_answer():
     np.testing.assert_allclose(out["pressure_force"], np.tile([0.0, 0.0, rho_g], (3, 1)), rtol=1e-9, atol=1e-18)
     np.testing.assert_allclose(out["F_dns"][:, 2], 3e-6 + rho_g, rtol=1e-12)
     eps = out["porosity"][:, 0]
-    assert np.all((eps > 0.5) & (eps < 1.0))
+    # exact filter, analytic: each sphere lies wholly inside one coarse cell, so a cell's porosity is
+    # 1 - (its spheres) V_p / V_cell; DEM-style trilinear interpolation between cell centres, held
+    # constant between a wall and the first centre
+    shape = coarse_shape(g, 3e-3)
+    hc = np.array(cfg.domain.size) / np.array(shape)
+    cell = np.floor(pos / hc).astype(int)
+    assert np.all(np.floor((pos - 5e-4) / hc) == cell) and np.all(np.floor((pos + 5e-4) / hc) == cell)
+    eps_cell = np.ones(shape)
+    for c in cell:
+        eps_cell[tuple(c)] -= vp / np.prod(hc)
+    expected = []
+    for x in pos:
+        w = []
+        for a in range(3):
+            s = x[a] / hc[a] - 0.5
+            i0 = int(np.clip(np.floor(s), 0, max(shape[a] - 2, 0)))
+            t = float(np.clip(s - i0, 0.0, 1.0)) if shape[a] > 1 else 0.0
+            w.append({i0: 1.0 - t, min(i0 + 1, shape[a] - 1): t} if shape[a] > 1 else {0: 1.0})
+        expected.append(sum(wx * wy * wz * eps_cell[i, j, k] for i, wx in w[0].items() for j, wy in w[1].items() for k, wz in w[2].items()))
+    np.testing.assert_allclose(eps, expected, rtol=1e-12)
     fd = np.asarray(drag_force("beetstra", jnp.asarray(eps), jnp.tile(jnp.array([0.0, 0.0, U]), (3, 1)), 1e-3, 1.2, 1.8e-5))
     np.testing.assert_allclose(out["F_dem_drag"][:, 0, 0], fd, rtol=1e-10)
     np.testing.assert_allclose(out["F_dem"][:, 0, 0], fd + out["pressure_force"], rtol=1e-10)

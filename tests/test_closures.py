@@ -39,7 +39,7 @@ def test_equilibrium_force_and_the_seed_deficit():
     assert re == pytest.approx(33.33, abs=0.01)
     f = float(drag.beetstra(eps, re))
     assert f == pytest.approx(22.240, abs=1e-3)
-    assert f / need == pytest.approx(2 / 3, abs=0.02)
+    assert f / need == pytest.approx(22.240 / 34.05, abs=2e-4)  # 0.6532: 65 %, the hand computation above
     assert float(drag.beetstra(eps, SEED.reynolds_quoted)) / need == pytest.approx(2 / 3, abs=0.002)
 
     # the same balance through the force helpers: gas at rest-particles slip U0/eps upward
@@ -96,7 +96,14 @@ def test_ergun_wen_yu_switch_is_discontinuous():
     above = drag.ergun_wen_yu(0.8 + 1e-12, re)
     assert float(below[0] / above[0]) == pytest.approx(2.604167 / 2.257988, rel=1e-4)
     gap = np.asarray(below - above)
-    assert gap.min() == pytest.approx(0.0759, abs=2e-4) and gap.min() > 0
+    # closed form of the least gap: g(Re) = 150/18 * 0.2/0.64 + 1.75/18 * Re/0.64 - 0.8^-3.65 (1 + 0.15 Re^0.687)
+    # has g'(Re*) = 0 at Re* = (0.8^-3.65 * 0.15 * 0.687 * 0.64 * 18 / 1.75)^(1/0.313); the 601-point
+    # grid (2.3 % steps) finds it to ~1e-5 (g'' ~ 0.01 there)
+    wy = 0.8**-3.65
+    re_star = (wy * 0.15 * 0.687 * 0.64 * 18 / 1.75) ** (1 / 0.313)
+    g_star = 150 / 18 * 0.2 / 0.64 + 1.75 / 18 * re_star / 0.64 - wy * (1 + 0.15 * re_star**0.687)
+    assert re_star == pytest.approx(3.9, abs=0.1)
+    assert gap.min() == pytest.approx(g_star, abs=1e-4) and g_star > 0
 
 
 def test_tenneti_convention_conversion():

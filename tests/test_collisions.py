@@ -174,6 +174,23 @@ def test_wall_matches_hard_sphere(name, angle, w0, stick):
     assert R * float(jnp.linalg.norm(st.omega[0] - rw)) / scale < 1e-10
     st0 = init_state(WALL_SCENE, pos, v0[None, :], w0[None, :])
     assert float(kinetic_energy(st, params)) <= float(kinetic_energy(st0, params))
+    # the three-parameter model's own statements, independent of hard_sphere_wall_collision:
+    # contact-point velocity c = v - R w x n; normal part reversed times e; a solid sphere on a wall
+    # has B2 = 1/m + R^2/I = 7/(2m), so it sticks iff (2/7)(1 + beta0)|c_t| <= mu (1 + e)|c_n|, and
+    # then c_t' = -beta0 c_t; otherwise it slides with |J_t| = mu |J_n| against c_t.
+    e, mu, beta0 = 0.97, 0.1, 0.33
+    nrm = np.array([0.0, 0.0, 1.0])
+    v1, w1 = np.asarray(st.vel[0]), np.asarray(st.omega[0])
+    c0, c1 = v0 - R * np.cross(w0, nrm), v1 - R * np.cross(w1, nrm)
+    ct0, ct1 = c0 - (c0 @ nrm) * nrm, c1 - (c1 @ nrm) * nrm
+    np.testing.assert_allclose(v1 @ nrm, -e * (v0 @ nrm), rtol=1e-10)
+    sticks = (2 / 7) * (1 + beta0) * np.linalg.norm(ct0) <= mu * (1 + e) * abs(c0 @ nrm)
+    assert bool(st_ref) == sticks
+    if sticks:
+        np.testing.assert_allclose(ct1, -beta0 * ct0, atol=1e-10 * scale)
+    else:
+        dvt = (v1 - v0) - ((v1 - v0) @ nrm) * nrm  # J_t / m
+        np.testing.assert_allclose(dvt, -mu * (1 + e) * abs(v0 @ nrm) * ct0 / np.linalg.norm(ct0), atol=1e-10 * scale)
 
 
 def test_gradients_through_a_collision():

@@ -39,6 +39,13 @@ def test_kernel_gradient_finite_at_support_edges(name):
     pts = jnp.asarray([0.0, 0.5, 1.0, 1.5, 0.5 * width, 0.5 * width + 0.1, -1.0])
     g = jax.vmap(jax.grad(lambda r: phi(r)))(pts)
     assert bool(jnp.all(jnp.isfinite(g)))
+    # away from the breakpoints (multiples of 1/2) the derivative is the central difference of phi,
+    # whose truncation error phi''' delta^2 / 6 is ~1e-12 at delta = 1e-6 (round-off ~1e-10)
+    smooth = jnp.asarray([r for r in (0.1, 0.3, 0.7, 0.8, 1.2, 1.4, 1.7, 1.9, 2.2, 2.4) if r < 0.5 * width - 0.05])
+    smooth = jnp.concatenate([smooth, -smooth])
+    dlt = 1e-6
+    fd = (phi(smooth + dlt) - phi(smooth - dlt)) / (2 * dlt)
+    np.testing.assert_allclose(np.asarray(jax.vmap(jax.grad(lambda r: phi(r)))(smooth)), np.asarray(fd), atol=1e-8)
 
 
 def test_marker_count_and_layout():

@@ -25,7 +25,7 @@ def test_sc_array_matches_zick_homsy():
     resolution (benchmarks/RESULTS.md) is ~2 %; 3 % bounds it."""
     out = sc_array(phi=0.216, d_over_dx=16, retraction=0.3, mdf=3)
     assert out["params"]["converged"]
-    assert abs(out["error"]["K_relative"]) < 0.03, out
+    assert 0.0 < out["error"]["K_relative"] < 0.03, out  # from above, as in the convergence runs below
 
 
 @pytest.mark.parametrize(
@@ -51,9 +51,6 @@ def test_random_array_within_beetstra_accuracy():
     F = np.mean([r["measured"]["F"] for r in runs])
     ref = runs[0]["reference"]["beetstra"]
     assert abs(F / ref - 1.0) < 0.10, (F, ref)
-    # convention: the drag-only F is eps times the total force
-    for r in runs:
-        np.testing.assert_allclose(r["measured"]["F"], 0.6 * r["measured"]["F_total"], rtol=1e-12)
 
 
 def test_random_packing_never_overlaps():

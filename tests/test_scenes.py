@@ -89,8 +89,25 @@ def test_granular_run_has_no_fluid_fields(tmp_path):
         assert "u" not in ds and "particle_position" in ds
         h = ds["particle_mean_height"].values
         assert h[-1] < h[0]  # falling under gravity
-        # free fall for 0.01 s from rest (contacts only slow it): the mean drop is g t^2 / 2 at most
-        assert h[0] - h[-1] <= 0.5 * 9.81 * 0.01**2 * (1 + 1e-6)
+        # contacts only slow the fall: at most the integrator's free-flight drop over K substeps of
+        # symplectic Euler from rest, g t^2 (1 + 1/K) / 2 (test_neighbours.py has the closed form)
+        K = 100 * cfg.collisions.substeps
+        assert h[0] - h[-1] <= 0.5 * 9.81 * 0.01**2 * (1 + 1 / K) * (1 + 1e-9)
+
+
+def test_granular_free_flight_matches_the_closed_form(tmp_path):
+    """Two spheres far from everything: the run driver's granular scene reproduces the closed-form
+    drop of K symplectic-Euler substeps from rest, g t^2 (1 + 1/K) / 2, to round-off."""
+    x0 = np.array([[0.001, 0.0015, 0.006], [0.003, 0.0015, 0.006]])
+    np.save(tmp_path / "x.npy", x0)
+    cfg = _cfg(particles={"count": 2, "init": "file", "positions_file": str(tmp_path / "x.npy")}, fluid={"enabled": False},
+               run={"steps": 100, "chunk": 50, "dt": 1e-4})
+    res = fb.run(cfg, tmp_path / "f.h5")
+    K = 100 * cfg.collisions.substeps
+    with fb.open_run(res["path"]) as ds:
+        z = ds["particle_position"][-1, :, 2].values
+        assert float(ds["time"][-1]) == pytest.approx(0.01, rel=1e-12)
+    np.testing.assert_allclose(z, x0[:, 2] - 0.5 * 9.81 * 0.01**2 * (1 + 1 / K), rtol=1e-12)
 
 
 def test_escape_through_outflow_is_an_error(tmp_path):
