@@ -146,6 +146,27 @@ def test_smooth_and_centroid_filters_conserve_volume(name):
     assert float(jnp.std(smooth)) < float(jnp.std(exact))
 
 
+def test_gaussian_filter_width_is_its_standard_deviation():
+    """One sphere in a periodic box: each cell holds V_p times the product of the three 1-D cell
+    integrals of a normal density of standard deviation ``width`` (erf differences, scipy's). The
+    kernel is cut at 4 width and renormalised, which moves the weights by < 2e-4 (the normal mass
+    beyond 4 sigma is 6.3e-5 per axis); a width read as a FWHM would be off by a factor 2.35."""
+    from scipy.special import ndtr
+
+    h, n, width = 0.5e-3, 20, 1e-3
+    g = Grid((n, n, n), (n * h,) * 3, (P, P, P))
+    x = np.array([3.3e-3, 4.1e-3, 5.7e-3])
+    sv = np.asarray(cg.solid_volume_gaussian(jnp.asarray(x[None]), R, g, width))
+    c = np.floor(x / h).astype(int)
+    w = []
+    for a in range(3):
+        edges = (c[a] + np.arange(-2, 4)) * h
+        w.append(np.diff(ndtr((edges - x[a]) / width)))
+    want = VS * R**3 * w[0][:, None, None] * w[1][None, :, None] * w[2][None, None, :]
+    got = sv[c[0] - 2:c[0] + 3, c[1] - 2:c[1] + 3, c[2] - 2:c[2] + 3]
+    np.testing.assert_allclose(got, want, rtol=2e-4)
+
+
 def test_fine_solid_fraction_exact_and_subsampled():
     fine = Grid((12, 12, 12), (3e-3, 3e-3, 3e-3), (P, P, P))
     pos = jnp.array([[1.0e-3, 1.5e-3, 2.0e-3], [2.5e-3, 0.2e-3, 0.6e-3]])
