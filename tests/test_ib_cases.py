@@ -7,20 +7,17 @@ factor (plus the few-per-cent IB excess at these d/h: benchmarks/RESULTS.md).
 lowers the approach velocity — measured C_D = 0.88 x Schiller–Naumann at Re = 20 in a 4 d box, d/6 —
 so it is reported with its box size, not tested against the unbounded value.)"""
 
-import math
-
 from fluidbed_jax.cases.settling import settling
 from fluidbed_jax.cases.sphere import schiller_naumann
 
 
 def test_settling_sphere_terminal_velocity():
-    out = settling(d_over_dx=6, rho_ratio=4.0, ga=20.0, box=6.0, height=12.0)
+    # 20 d tall: the sphere is terminal (Re changes by 2e-4 over its last 2 d; in a 12 d box by 3 %)
+    out = settling(d_over_dx=6, rho_ratio=4.0, ga=20.0, box=6.0, height=20.0)
     re_t = out["measured"]["re_terminal"]
     # drag factor implied by the measured terminal Re: C_D(measured) / C_D_SN(Re_t), with
     # Ga^2 = (3/4) C_D Re^2 at terminal velocity
     cd_meas = 4.0 / 3.0 * 20.0**2 / re_t**2
     factor = cd_meas / schiller_naumann(re_t)
     assert 1.0 < factor < out["reference"]["confinement_factor_stokes"] * 1.05, (factor, re_t)
-    assert abs(out["measured"]["re_change_last_2d"]) < 0.05  # steady before the floor is felt
-    assert 0 < out["measured"]["t95"] < 20
-    assert math.isfinite(re_t)
+    assert abs(out["measured"]["re_change_last_2d"]) < 0.005  # terminal before the floor is felt
