@@ -126,6 +126,11 @@ def test_pair_matches_hard_sphere(name, vel, kw, stick):
     errs = [float(jnp.linalg.norm(g - w)) / scale for g, w in zip(got, want)]
     assert max(errs) < tol, (name, errs, tol)
     assert max(errs) < 0.01  # the 1 % target
+    # independent of the reference model: the normal relative velocity is reversed times e (to the
+    # same impact-normal lag)
+    vn0 = float((va - vb) @ n)
+    vn1 = float((np.asarray(st.vel[0]) - np.asarray(st.vel[1])) @ n)
+    assert abs(vn1 + e * vn0) / scale < tol, (name, vn1, -e * vn0, tol)
     # Momentum to round-off; energy never increases.
     ma, mb = _mass(ra, kw.get("rho_a", RHO)), _mass(rb, kw.get("rho_b", RHO))
     p0 = ma * va + mb * vb
