@@ -40,25 +40,26 @@ def compiled(fn, *args):
 
 
 def interleaved_marginal(variants, rounds, short, long):
-    """Per-step cost without the per-call cost: ``{name: (make, )}`` where ``make(n)`` gives a
-    :func:`compiled` ``n``-step scan; each round times the ``short`` and the ``long`` scan of every
+    """Per-step cost without the per-call cost. ``variants`` maps a name to ``make(n)``, which returns
+    a :func:`compiled` ``n``-step scan; each round times the ``short`` and the ``long`` scan of every
     variant, one call each, interleaved; the per-step time of a round is
     ``(t_long - t_short) / (long - short)``, which removes what a call costs once (copying the carried
     state into the loop, allocating outputs, dispatch).
 
-    Returns ``(median_step_s, ratios, median_call_s)``: median per-step seconds of each variant, the
-    median over rounds of the per-round ratios ``ratios[a][b] = step_a / step_b``, and the median
-    seconds of one ``long`` call (per-call cost included) for comparison.
+    Returns ``(median_step_s, ratios, median_call_s, compile_s)``: median per-step seconds of each
+    variant; the median over rounds of the per-round ratios ``ratios[a][b] = step_a / step_b``; the
+    median seconds of one ``long`` call (per-call cost included), for comparison; and the compile
+    time of the ``long`` scan.
     """
     if long <= short:
         raise ValueError("interleaved_marginal: long must exceed short")
-    made = {k: {n: make(n) for n in (short, long)} for k, (make, *_) in variants.items()}
+    made = {k: {n: make(n) for n in (short, long)} for k, make in variants.items()}
     step = {k: [] for k in variants}
     call = {k: [] for k in variants}
     for _ in range(rounds):
         for k, fns in made.items():
             t = {}
-            for n, (c, args, *_) in fns.items():
+            for n, (c, args, _) in fns.items():
                 t0 = time.perf_counter()
                 jax.block_until_ready(c(*args))
                 t[n] = time.perf_counter() - t0
@@ -66,4 +67,4 @@ def interleaved_marginal(variants, rounds, short, long):
             call[k].append(t[long])
     med = {k: statistics.median(v) for k, v in step.items()}
     ratios = {a: {b: statistics.median([x / y for x, y in zip(step[a], step[b])]) for b in variants} for a in variants}
-    return med, ratios, {k: statistics.median(v) for k, v in call.items()}
+    return med, ratios, {k: statistics.median(v) for k, v in call.items()}, {k: fns[long][2] for k, fns in made.items()}

@@ -102,19 +102,13 @@ def main():
             row = {"grid": "x".join(map(str, shape)), "precision": dname, "cells": n}
             bw = copy_bandwidth(shape, dtype)
             row["copy_GBps"] = bw / 1e9
-            made = {}
-
-            def make_ours(k, shape=shape, dtype=dtype):
-                made[("ours", k)] = ours(shape, dtype, BED_BC, "explicit", "dense", k, None)
-                return made[("ours", k)]
-
-            def make_cfd(k, shape=shape, dtype=dtype):
-                made[("jaxcfd", k)] = jax_cfd(shape, dtype, k)
-                return made[("jaxcfd", k)]
-
-            t, ratio, per_call = interleaved_marginal({"ours": (make_ours,), "jaxcfd": (make_cfd,)}, args.rounds, args.short_steps, args.steps)
-            row.update(ours_compile_s=made[("ours", args.steps)][2], ours_ns=t["ours"] / n * 1e9, ours_ms=t["ours"] * 1e3)
-            row.update(jaxcfd_compile_s=made[("jaxcfd", args.steps)][2], jaxcfd_ns=t["jaxcfd"] / n * 1e9, jaxcfd_ms=t["jaxcfd"] * 1e3)
+            variants = {
+                "ours": lambda k, shape=shape, dtype=dtype: ours(shape, dtype, BED_BC, "explicit", "dense", k, None),
+                "jaxcfd": lambda k, shape=shape, dtype=dtype: jax_cfd(shape, dtype, k),
+            }
+            t, ratio, per_call, comp = interleaved_marginal(variants, args.rounds, args.short_steps, args.steps)
+            row.update(ours_compile_s=comp["ours"], ours_ns=t["ours"] / n * 1e9, ours_ms=t["ours"] * 1e3)
+            row.update(jaxcfd_compile_s=comp["jaxcfd"], jaxcfd_ns=t["jaxcfd"] / n * 1e9, jaxcfd_ms=t["jaxcfd"] * 1e3)
             row["speedup_vs_jaxcfd"] = ratio["jaxcfd"]["ours"]
             # the same including what one call costs once, over a --steps scan (what earlier versions reported)
             row.update(ours_call_ms=per_call["ours"] / args.steps * 1e3, jaxcfd_call_ms=per_call["jaxcfd"] / args.steps * 1e3)

@@ -35,22 +35,27 @@ def test_poisson_inverts_div_grad(name, method):
         r -= r.mean()  # compatibility: a Neumann/periodic problem needs zero-mean data
     phi = PressureSolver(g, method, np.float64)(jnp.asarray(r))
     Pp = ops.pad_scalar(phi, g)
-    dg = ops.divergence([ops.scalar_gradient(phi, c, g) for c in range(3)], g)
+    dg = ops.divergence([ops.gradient(phi, c, g) for c in range(3)], g)
     np.testing.assert_allclose(np.asarray(dg), r, atol=1e-11 * np.abs(r).max() * max(g.shape) ** 2)
     np.testing.assert_allclose(np.asarray(ops.laplacian(Pp, g)), r, atol=1e-10)
 
 
 @pytest.mark.parametrize("name", CASES)
-def test_scalar_gradient_matches_padded_gradient(name):
-    """The step's unpadded pressure gradient gives the padded-stencil values bit for bit, ghosts included."""
+def test_gradient_matches_the_padded_stencil(name):
+    """The step's gradient of the unpadded pressure equals the central difference of the ghost-padded
+    field (face i between padded cells i and i + 1), boundary faces included, to the rounding of the
+    division (XLA may multiply by 1/h instead)."""
     g = _grid(CASES[name])
     p = jnp.asarray(np.random.default_rng(2).standard_normal(g.shape))
-    Pp = ops.pad_scalar(p, g)
+    Pp = np.asarray(ops.pad_scalar(p, g))
     for c in range(3):
-        a = np.asarray(ops.gradient(Pp, c, g))
-        b = np.asarray(jax.jit(lambda q, c=c: ops.scalar_gradient(q, c, g))(p))
-        assert a.shape == b.shape == tuple(g.component_shape(c))
-        np.testing.assert_array_equal(a, b)
+        nf = g.n_faces(c)
+        hi, lo = [slice(1, -1)] * 3, [slice(1, -1)] * 3
+        hi[c], lo[c] = slice(1, nf + 1), slice(0, nf)
+        want = (Pp[tuple(hi)] - Pp[tuple(lo)]) / g.spacing[c]
+        got = np.asarray(jax.jit(lambda q, c=c: ops.gradient(q, c, g))(p))
+        assert got.shape == tuple(g.component_shape(c))
+        np.testing.assert_allclose(got, want, rtol=2 * np.finfo(np.float64).eps, atol=0)
 
 
 @pytest.mark.parametrize("name", CASES)

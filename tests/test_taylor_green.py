@@ -35,16 +35,17 @@ def test_temporal_order_two(viscous):
 
 
 def test_float32_matches_float64_to_single_precision():
-    """The fields themselves, not the error norms: each step's projection carries <= 5 n eps relative
-    round-off (the bound of tests/test_operators.py), so after ``steps`` steps the float32 velocity
-    lies within ``steps * 5 n eps_32`` of the float64 one (far below the 2.5e-3 truncation error)."""
+    """The fields themselves, not the error norms: each step adds a relative round-off of at most
+    ~n eps (a dense transform sums n terms) and the errors of successive steps are uncorrelated, so
+    after ``steps`` steps the float32 velocity lies within ~sqrt(steps) n eps_32 of the float64 one
+    (4e-6 here, far below the 2.5e-3 truncation error); measured 7e-8."""
     n = 16
     e64, s64, _ = taylor_green(n=n, precision="float64", return_state=True)
     e32, s32, _ = taylor_green(n=n, precision="float32", return_state=True)
     assert e32["params"]["precision"] == "float32" and s32.vel[0].dtype == np.float32
     steps = int(s64.step)
     assert steps == int(s32.step) > 0
-    tol = steps * 5 * n * np.finfo(np.float32).eps
+    tol = np.sqrt(steps) * n * np.finfo(np.float32).eps
     diff = np.sqrt(sum(np.sum((np.asarray(a, np.float64) - np.asarray(b)) ** 2) for a, b in zip(s32.vel, s64.vel)))
     size = np.sqrt(sum(np.sum(np.asarray(b) ** 2) for b in s64.vel))  # (w is zero: the vortex is 2-D)
     assert diff / size < tol, (diff / size, tol)

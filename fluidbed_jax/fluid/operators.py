@@ -1,8 +1,9 @@
 """Second-order finite-difference operators on the staggered grid, with ghost layers.
 
-Every operator works on *padded* arrays: one ghost layer on each side of every axis, filled by
-:func:`pad_velocity` / :func:`pad_scalar` from the boundary conditions of :class:`~fluidbed_jax.grid.Grid`.
-With that, one slicing rule serves periodic and bounded axes alike:
+The stencils work on *padded* arrays: one ghost layer on each side of every axis, filled by
+:func:`pad_velocity` / :func:`pad_scalar` from the boundary conditions of :class:`~fluidbed_jax.grid.Grid`
+(:func:`gradient` alone takes the unpadded pressure and selects its ghosts on the boundary faces, so
+that no padded copy is written). With that, one slicing rule serves periodic and bounded axes alike:
 
 * a quantity on faces ``0 .. nf-1`` of an axis is read from padded indices ``1 .. nf``;
 * face ``i`` lies between cells ``i-1`` and ``i``, which are padded indices ``i`` and ``i+1``.
@@ -113,16 +114,11 @@ def laplacian(P, grid: Grid):
     return out
 
 
-def gradient(Pp, c: int, grid: Grid):
-    """Derivative along ``c`` of a padded cell-centred field, on the faces of component ``c``."""
-    nf = grid.n_faces(c)
-    return (_inner(Pp, c, 1, nf + 1) - _inner(Pp, c, 0, nf)) / grid.spacing[c]
+def gradient(p, c: int, grid: Grid):
+    """Derivative along ``c`` of the *unpadded* cell-centred ``p`` (pressure ghost rules of
+    :func:`pad_scalar`), on the faces of component ``c``.
 
-
-def scalar_gradient(p, c: int, grid: Grid):
-    """:func:`gradient` of the *unpadded* cell-centred ``p`` (pressure ghost rules), same values.
-
-    The two cells beside each face are ``p`` shifted by a zero pad along ``c`` (a pad XLA fuses into
+    The same values as differencing ``pad_scalar(p)``, but the two cells beside each face are ``p`` shifted by a zero pad along ``c`` (a pad XLA fuses into
     the consumer), with the ghost planes selected on the boundary faces: no padded copy of ``p`` is
     written. (Concatenating the ghost planes instead is not fused by XLA:CPU: it writes the copy.)
     """

@@ -92,7 +92,7 @@ def project(vel, params: FluidParams, grid: Grid, solver: PressureSolver):
     div = ops.divergence(vel, grid)
     phi = solver(div * (params.density / params.dt))
     scale = params.dt / params.density
-    vel = tuple(vel[c] - scale * ops.scalar_gradient(phi, c, grid) for c in range(3))
+    vel = tuple(vel[c] - scale * ops.gradient(phi, c, grid) for c in range(3))
     return vel, phi
 
 
@@ -128,7 +128,7 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         u_in = params.inflow_at((state.step + 1).astype(dtype) * dt)
         vel = []
         for c in range(3):
-            rhs = a1 * H[c] + a0 * state.tendency[c] - ops.scalar_gradient(state.p, c, grid) / params.density
+            rhs = a1 * H[c] + a0 * state.tendency[c] - ops.gradient(state.p, c, grid) / params.density
             if helmholtz is not None:
                 du = helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
             else:
