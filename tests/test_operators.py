@@ -103,3 +103,38 @@ def test_laplacian_of_quadratic_exact_and_tangential_ghost_zero_at_wall():
     exact = -2 * z * (1 - z) - 2 * y * (1 - y)
     interior = (slice(None), slice(1, -1), slice(1, -1))
     np.testing.assert_allclose(np.asarray(L)[interior], exact[interior], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["bed", "outflow-both"])
+def test_predictor_boundary_faces(name):
+    """The explicit predictor u* = u + dt (AB2(H) - grad p / rho) with its boundary faces: walls 0,
+    inflow U0, outflow a copy of the interior face beside it (that plane is computed apart from the
+    full field, ``operators.outflow_faces``), every interior face as the formula gives it."""
+    from fluidbed_jax.fluid.step import FluidState, make_fluid_stages
+
+    g = _grid(CASES[name])
+    rng = np.random.default_rng(3)
+    params = FluidParams(*(jnp.asarray(x) for x in (1.2, 1.8e-5, 1e-3, np.zeros(3), 0.5)))
+    field = lambda shape: jnp.asarray(rng.standard_normal(shape))  # noqa: E731
+    st = FluidState(vel=tuple(field(g.component_shape(c)) for c in range(3)), p=field(g.shape),
+                    tendency=tuple(field(g.component_shape(c)) for c in range(3)), time=jnp.asarray(0.0),
+                    step=jnp.asarray(3, jnp.int32))
+    predict, _ = make_fluid_stages(g, np.float64)
+    vel, H = jax.jit(predict)(st, params)
+    for c in range(3):
+        u = np.asarray(vel[c])
+        want = np.asarray(st.vel[c] + params.dt * (1.5 * H[c] - 0.5 * st.tendency[c] - ops.gradient(st.p, c, g) / params.density))
+        if g.periodic(c):
+            np.testing.assert_allclose(u, want, rtol=1e-13, atol=1e-13)
+            continue
+        inner = [slice(None)] * 3
+        inner[c] = slice(1, -1)
+        np.testing.assert_allclose(u[tuple(inner)], want[tuple(inner)], rtol=1e-13, atol=1e-13)
+        u = np.moveaxis(u, c, 0)
+        for end, below, kind in ((0, 1, g.bc[c][0]), (-1, -2, g.bc[c][1])):
+            if kind == "outflow":
+                np.testing.assert_array_equal(u[end], u[below])
+            elif kind == "inflow":
+                np.testing.assert_array_equal(u[end], (1.0 if end == 0 else -1.0) * 0.5)
+            else:
+                np.testing.assert_array_equal(u[end], 0.0)

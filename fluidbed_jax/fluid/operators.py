@@ -30,7 +30,8 @@ import jax.numpy as jnp
 from ..grid import FACE_NAMES, INFLOW, OUTFLOW, PERIODIC, WALL, Grid
 
 
-def _take(x, axis, start, stop):
+def take(x, axis, start, stop):
+    """``x[start:stop]`` along ``axis``."""
     idx = [slice(None)] * x.ndim
     idx[axis] = slice(start, stop)
     return x[tuple(idx)]
@@ -50,9 +51,9 @@ def _pad(x, signs, grid: Grid):
         n = x.shape[a]
         for side in (0, 1):
             if grid.periodic(a):
-                g = _take(x, a, n - 1, n) if side == 0 else _take(x, a, 0, 1)
+                g = take(x, a, n - 1, n) if side == 0 else take(x, a, 0, 1)
             else:
-                g = signs[a][side] * (_take(x, a, 0, 1) if side == 0 else _take(x, a, n - 1, n))
+                g = signs[a][side] * (take(x, a, 0, 1) if side == 0 else take(x, a, n - 1, n))
             g = _pad_axes(g, signs, grid, range(a))  # its ghosts along the axes padded before a
             start = [0 if b < a else 1 for b in range(3)]
             start[a] = 0 if side == 0 else n + 1
@@ -65,9 +66,9 @@ def _pad_axes(x, signs, grid: Grid, axes):
     for a in axes:
         n = x.shape[a]
         if grid.periodic(a):
-            lo, hi = _take(x, a, n - 1, n), _take(x, a, 0, 1)
+            lo, hi = take(x, a, n - 1, n), take(x, a, 0, 1)
         else:
-            lo, hi = signs[a][0] * _take(x, a, 0, 1), signs[a][1] * _take(x, a, n - 1, n)
+            lo, hi = signs[a][0] * take(x, a, 0, 1), signs[a][1] * take(x, a, n - 1, n)
         x = jnp.concatenate([lo, x, hi], axis=a)
     return x
 
@@ -134,11 +135,11 @@ def gradient(p, c: int, grid: Grid):
 
     if grid.periodic(c):  # faces 0 .. n-1, face i between cells i-1 (mod n) and i
         right = p
-        left = jnp.where(face == 0, _take(p, c, n - 1, n), shifted(1, -1))
+        left = jnp.where(face == 0, take(p, c, n - 1, n), shifted(1, -1))
     else:  # faces 0 .. n
         lo_kind, hi_kind = grid.bc[c]
-        right = jnp.where(face == n, _SCALAR_SIGN[hi_kind] * _take(p, c, n - 1, n), shifted(0, 1))
-        left = jnp.where(face == 0, _SCALAR_SIGN[lo_kind] * _take(p, c, 0, 1), shifted(1, 0))
+        right = jnp.where(face == n, _SCALAR_SIGN[hi_kind] * take(p, c, n - 1, n), shifted(0, 1))
+        left = jnp.where(face == 0, _SCALAR_SIGN[lo_kind] * take(p, c, 0, 1), shifted(1, 0))
     return (right - left) / grid.spacing[c]
 
 
@@ -150,7 +151,7 @@ def divergence(vel, grid: Grid):
             d = jnp.roll(u, -1, axis=a) - u
         else:
             n = u.shape[a]
-            d = _take(u, a, 1, n) - _take(u, a, 0, n - 1)
+            d = take(u, a, 1, n) - take(u, a, 0, n - 1)
         out = out + d / grid.spacing[a]
     return out
 
@@ -165,10 +166,10 @@ def _edge_flux(Ps, a: int, c: int, grid: Grid):
     na, nc = grid.shape[a], grid.shape[c]
     Pa, Pc = Ps[a], Ps[c]
     b = 3 - a - c
-    Pa = _take(_take(Pa, a, 1, na + 2), b, 1, grid.shape[b] + 1)
-    Pc = _take(_take(Pc, c, 1, nc + 2), b, 1, grid.shape[b] + 1)
-    ua = _take(Pa, c, 0, nc + 1) + _take(Pa, c, 1, nc + 2)  # u_a interpolated along c onto c-faces
-    uc = _take(Pc, a, 0, na + 1) + _take(Pc, a, 1, na + 2)  # u_c interpolated along a onto a-faces
+    Pa = take(take(Pa, a, 1, na + 2), b, 1, grid.shape[b] + 1)
+    Pc = take(take(Pc, c, 1, nc + 2), b, 1, grid.shape[b] + 1)
+    ua = take(Pa, c, 0, nc + 1) + take(Pa, c, 1, nc + 2)  # u_a interpolated along c onto c-faces
+    uc = take(Pc, a, 0, na + 1) + take(Pc, a, 1, na + 2)  # u_c interpolated along a onto a-faces
     return 0.25 * ua * uc
 
 
@@ -188,26 +189,43 @@ def convection_all(Ps, grid: Grid):
         m = 0.5 * (_inner(Pc, c, 1, n) + _inner(Pc, c, 0, n - 1))  # u_c at cells -1 .. nf-1
         flux = m * m
         nf = flux.shape[c]
-        out.append((_take(flux, c, 1, nf) - _take(flux, c, 0, nf - 1)) / h[c])
+        out.append((take(flux, c, 1, nf) - take(flux, c, 0, nf - 1)) / h[c])
     for a, c in ((0, 1), (0, 2), (1, 2)):
         E = _edge_flux(Ps, a, c, grid)
         na, nc = grid.shape[a], grid.shape[c]
         # c-momentum through a-faces: difference along a, at the c-points along c.
-        Ec = _take(E, c, 0, grid.n_faces(c))
-        out[c] = out[c] + (_take(Ec, a, 1, na + 1) - _take(Ec, a, 0, na)) / h[a]
+        Ec = take(E, c, 0, grid.n_faces(c))
+        out[c] = out[c] + (take(Ec, a, 1, na + 1) - take(Ec, a, 0, na)) / h[a]
         # a-momentum through c-faces: difference along c, at the a-points along a.
-        Ea = _take(E, a, 0, grid.n_faces(a))
-        out[a] = out[a] + (_take(Ea, c, 1, nc + 1) - _take(Ea, c, 0, nc)) / h[c]
+        Ea = take(E, a, 0, grid.n_faces(a))
+        out[a] = out[a] + (take(Ea, c, 1, nc + 1) - take(Ea, c, 0, nc)) / h[c]
     return tuple(out)
 
 
-def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity):
+def outflow_faces(grid: Grid, c: int):
+    """``(face, source)`` pairs: the outflow faces of component ``c`` and the interior faces whose
+    values they copy (the zero-gradient rule of :func:`apply_velocity_bc`)."""
+    if grid.periodic(c):
+        return []
+    n = grid.n_faces(c)
+    return [(0, 1) if side == 0 else (n - 1, n - 2) for side, kind in enumerate(grid.bc[c]) if kind == OUTFLOW]
+
+
+def gradient_at(p, c: int, grid: Grid, face: int):
+    """The plane of :func:`gradient` at an interior ``face`` (``0 < face < n``) along bounded axis ``c``."""
+    return (take(p, c, face, face + 1) - take(p, c, face - 1, face)) / grid.spacing[c]
+
+
+def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity, outflow: bool = True):
     """Set the boundary faces of component ``c`` (normal to bounded faces of axis ``c``).
 
     wall: 0; inflow: ``inflow_velocity`` directed into the domain; outflow: zero normal gradient
     (copy of the first interior face; the projection then corrects it to conserve mass).
     Written as selects on the face index rather than in-place plane updates, so that XLA fuses it
     into the pass that computes ``u`` (an update of planes cost a whole extra pass on XLA:CPU).
+    With ``outflow=False`` the outflow faces are left as they are: the explicit predictor writes
+    them itself (:func:`outflow_faces`), because a consumer that reads ``u`` at a second index makes
+    XLA:CPU compute the pressure gradient inside ``u`` in a pass of its own.
     """
     if grid.periodic(c):
         return u
@@ -222,9 +240,9 @@ def apply_velocity_bc(u, c: int, grid: Grid, inflow_velocity):
             value = jnp.zeros((), u.dtype)
         elif kind == INFLOW:
             value = jnp.asarray((1.0 if side == 0 else -1.0) * inflow_velocity, u.dtype)
-        elif kind == OUTFLOW:
+        elif kind == OUTFLOW and outflow:
             nb = 1 if side == 0 else n - 2
-            value = _take(u, c, nb, nb + 1)
+            value = take(u, c, nb, nb + 1)
         else:
             continue
         out = jnp.where(i == idx, value, out)
@@ -236,7 +254,7 @@ def cell_centred(u, c: int, grid: Grid):
     if grid.periodic(c):
         return 0.5 * (u + jnp.roll(u, -1, axis=c))
     n = u.shape[c]
-    return 0.5 * (_take(u, c, 0, n - 1) + _take(u, c, 1, n))
+    return 0.5 * (take(u, c, 0, n - 1) + take(u, c, 1, n))
 
 
 def boundary_flux(vel, grid: Grid):
@@ -252,8 +270,8 @@ def boundary_flux(vel, grid: Grid):
         area = h[(c + 1) % 3] * h[(c + 2) % 3]
         u = vel[c]
         n = u.shape[c]
-        lo = jnp.sum(_take(u, c, 0, 1)) * area
-        hi = jnp.sum(_take(u, c, n - 1, n)) * area
+        lo = jnp.sum(take(u, c, 0, 1)) * area
+        hi = jnp.sum(take(u, c, n - 1, n)) * area
         out[FACE_NAMES[2 * c]] = -lo
         out[FACE_NAMES[2 * c + 1]] = hi
     return out

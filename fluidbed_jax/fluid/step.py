@@ -20,6 +20,7 @@ boundaries (Guermond, Minev & Shen 2006).
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from ..grid import Grid
@@ -130,10 +131,20 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         for c in range(3):
             rhs = a1 * H[c] + a0 * state.tendency[c] - ops.gradient(state.p, c, grid) / params.density
             if helmholtz is not None:
-                du = helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
-            else:
-                du = dt * rhs
-            vel.append(ops.apply_velocity_bc(state.vel[c] + du, c, grid, u_in))
+                u = state.vel[c] + helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
+                vel.append(ops.apply_velocity_bc(u, c, grid, u_in))
+                continue
+            # Outflow faces copy the face below; that plane is computed from its own slices and
+            # written in place, so that the full predictor is one pass with the pressure gradient
+            # fused in (same values; x1.02-1.04 on the float64 paper grid, benchmarks/RESULTS.md).
+            u = ops.apply_velocity_bc(state.vel[c] + dt * rhs, c, grid, u_in, outflow=False)
+            for face, src in ops.outflow_faces(grid, c):
+                u0, h1, h0 = (ops.take(x, c, src, src + 1) for x in (state.vel[c], H[c], state.tendency[c]))
+                plane = u0 + dt * (a1 * h1 + a0 * h0 - ops.gradient_at(state.p, c, grid, src) / params.density)
+                start = [0, 0, 0]
+                start[c] = face
+                u = jax.lax.dynamic_update_slice(u, plane, tuple(start))
+            vel.append(u)
         # computed once into memory (the guard, step >= 0, is always true): fluidbed_jax._fusion
         return materialised(tuple(vel), state.step >= 0), H
 
