@@ -5,7 +5,9 @@
 
 Prints a markdown table and writes benchmarks/results/fluid_step.json. Ours: walls on four sides,
 uniform inflow at the bottom, constant-pressure outflow at the top (the paper's box), explicit AB2
-step (plus Crank–Nicolson and the all-periodic FFT variant for the scheme choices). jax-cfd:
+step with the pressure method ``numerics.poisson = "auto"`` picks there (dense eigenbases, or the
+outflow axis by FFT -- "dct-fft" -- from 192 cells along z), plus Crank–Nicolson and the
+all-periodic FFT variant for the scheme choices. jax-cfd:
 ``semi_implicit_navier_stokes`` with its defaults (van Leer advection, forward Euler, fast-diagonal
 pressure), periodic, in the same process.
 
@@ -35,7 +37,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import compiled, copy_bandwidth, interleaved_marginal, time_jitted  # noqa: E402
 
-from fluidbed_jax.fluid.poisson import PressureSolver  # noqa: E402
+from fluidbed_jax.fluid.poisson import PressureSolver, dct_fft_applicable, default_poisson_method  # noqa: E402
 from fluidbed_jax.fluid.step import FluidParams, make_fluid_step, zero_state  # noqa: E402
 from fluidbed_jax.grid import Grid  # noqa: E402
 
@@ -102,8 +104,11 @@ def main():
             row = {"grid": "x".join(map(str, shape)), "precision": dname, "cells": n}
             bw = copy_bandwidth(shape, dtype)
             row["copy_GBps"] = bw / 1e9
+            # the pressure method "auto" picks for the bed's boundaries (dense or dct-fft by the z length)
+            method = default_poisson_method(Grid(shape, tuple(float(n) for n in shape), BED_BC))
+            row["poisson_method"] = method
             variants = {
-                "ours": lambda k, shape=shape, dtype=dtype: ours(shape, dtype, BED_BC, "explicit", "dense", k, None),
+                "ours": lambda k, shape=shape, dtype=dtype: ours(shape, dtype, BED_BC, "explicit", method, k, None),
                 "jaxcfd": lambda k, shape=shape, dtype=dtype: jax_cfd(shape, dtype, k),
             }
             t, ratio, per_call, comp = interleaved_marginal(variants, args.rounds, args.short_steps, args.steps)
@@ -113,11 +118,13 @@ def main():
             # the same including what one call costs once, over a --steps scan (what earlier versions reported)
             row.update(ours_call_ms=per_call["ours"] / args.steps * 1e3, jaxcfd_call_ms=per_call["jaxcfd"] / args.steps * 1e3)
             row["speedup_per_call"] = per_call["jaxcfd"] / per_call["ours"]
-            c, t = ours(shape, dtype, BED_BC, "crank-nicolson", "dense", args.steps, args.repeats)
+            c, t = ours(shape, dtype, BED_BC, "crank-nicolson", method, args.steps, args.repeats)
             row.update(ours_cn_ns=t / n * 1e9)
             c, t = ours(shape, dtype, PER_BC, "explicit", "fft", args.steps, args.repeats)
             row.update(ours_periodic_fft_ns=t / n * 1e9)
             row["poisson_dense_bed_ms"] = poisson_only(shape, dtype, BED_BC, "dense", args.repeats) * 1e3
+            applies = dct_fft_applicable(Grid(shape, tuple(float(n) for n in shape), BED_BC)) is None
+            row["poisson_dctfft_bed_ms"] = poisson_only(shape, dtype, BED_BC, "dct-fft", args.repeats) * 1e3 if applies else float("nan")
             row["poisson_dense_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "dense", args.repeats) * 1e3
             row["poisson_fft_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "fft", args.repeats) * 1e3
             # Bandwidth bound: the state (u, v, w, p and three AB2 tendencies) read once and written once.
@@ -130,13 +137,13 @@ def main():
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps({"jax": jax.__version__, "cpus": os.cpu_count(), "rows": rows}, indent=1))
     print()
-    print("| grid | precision | ours compile s | ours ns/cell/step (ms/step) | CN ns/cell | periodic+FFT ns/cell | jax-cfd ns/cell/step (ms) | jax-cfd compile s | speed-up | per call: ours / jax-cfd ms (speed-up) | Poisson dense bed / dense per / FFT per (ms) | copy GB/s | bound ns/cell | ours / bound |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| grid | precision | pressure (auto) | ours compile s | ours ns/cell/step (ms/step) | CN ns/cell | periodic+FFT ns/cell | jax-cfd ns/cell/step (ms) | jax-cfd compile s | speed-up | per call: ours / jax-cfd ms (speed-up) | Poisson dense bed / dct-fft bed / dense per / FFT per (ms) | copy GB/s | bound ns/cell | ours / bound |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['grid']} | {r['precision']} | {r['ours_compile_s']:.2f} | {r['ours_ns']:.1f} ({r['ours_ms']:.1f}) | {r['ours_cn_ns']:.1f} | "
+            f"| {r['grid']} | {r['precision']} | {r['poisson_method']} | {r['ours_compile_s']:.2f} | {r['ours_ns']:.1f} ({r['ours_ms']:.1f}) | {r['ours_cn_ns']:.1f} | "
             f"{r['ours_periodic_fft_ns']:.1f} | {r['jaxcfd_ns']:.1f} ({r['jaxcfd_ms']:.1f}) | {r['jaxcfd_compile_s']:.2f} | "
-            f"{r['speedup_vs_jaxcfd']:.2f}x | {r['ours_call_ms']:.1f} / {r['jaxcfd_call_ms']:.1f} ({r['speedup_per_call']:.2f}x) | {r['poisson_dense_bed_ms']:.1f} / {r['poisson_dense_periodic_ms']:.1f} / {r['poisson_fft_periodic_ms']:.1f} | "
+            f"{r['speedup_vs_jaxcfd']:.2f}x | {r['ours_call_ms']:.1f} / {r['jaxcfd_call_ms']:.1f} ({r['speedup_per_call']:.2f}x) | {r['poisson_dense_bed_ms']:.1f} / {r['poisson_dctfft_bed_ms']:.1f} / {r['poisson_dense_periodic_ms']:.1f} / {r['poisson_fft_periodic_ms']:.1f} | "
             f"{r['copy_GBps']:.1f} | {r['bound_ns']:.2f} | {r['ratio_to_bound']:.1f} |"
         )
 

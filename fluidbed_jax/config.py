@@ -112,7 +112,7 @@ class CollisionsSection:
 @dataclasses.dataclass(frozen=True)
 class NumericsSection:
     viscous: Literal["explicit", "crank-nicolson"] = "explicit"
-    poisson: Literal["auto", "dense", "fft"] = "auto"
+    poisson: Literal["auto", "dense", "fft", "dct-fft"] = "auto"
     max_cfl: float = 0.5
     velocity_scale: float = 0.0
 
@@ -452,6 +452,13 @@ def _check(cfg: Config) -> None:
         raise ConfigError(f"boundary.inflow_velocity = {b.inflow_velocity}: set but no face is 'inflow'")
     if cfg.numerics.poisson == "fft" and any(k != PERIODIC for k in kinds):
         raise ConfigError("numerics.poisson = 'fft': needs periodic boundaries on all faces; use 'dense' or 'auto'")
+    if cfg.numerics.poisson == "dct-fft":
+        from .fluid.poisson import dct_fft_applicable
+        from .grid import Grid
+
+        why = dct_fft_applicable(Grid(tuple(d.cells), tuple(d.size), cfg.bc))
+        if why:
+            raise ConfigError(f"numerics.poisson = 'dct-fft': {why}; use 'dense' or 'auto'")
     if cfg.initial.kind == "taylor-green" and not all(k == PERIODIC for k in kinds[:4]):
         raise ConfigError("initial.kind = 'taylor-green': needs periodic x and y boundaries")
     if cfg.initial.kind == "taylor-green":

@@ -20,14 +20,16 @@ CASES = {
     "closed": (W, W, W),
     "bed": BED,
     "outflow-both": (P, W, ("outflow", "outflow")),
+    "outflow-below": (P, W, ("outflow", "wall")),
 }
+DCT_FFT = ["bed", "outflow-below"]  # the cases "dct-fft" applies to (outflow at one end of z, even n_z)
 
 
 def _grid(bc):
     return Grid((8, 6, 10), (1.0, 0.75, 1.3), bc)
 
 
-@pytest.mark.parametrize("name,method", [(n, "dense") for n in CASES] + [("periodic", "fft")])
+@pytest.mark.parametrize("name,method", [(n, "dense") for n in CASES] + [("periodic", "fft")] + [(n, "dct-fft") for n in DCT_FFT])
 def test_poisson_inverts_div_grad(name, method):
     g = _grid(CASES[name])
     r = np.random.default_rng(1).standard_normal(g.shape)
@@ -58,9 +60,9 @@ def test_gradient_matches_the_padded_stencil(name):
         np.testing.assert_allclose(got, want, rtol=2 * np.finfo(np.float64).eps, atol=0)
 
 
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize("name,method", [(n, "dense") for n in CASES] + [(n, "dct-fft") for n in DCT_FFT])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
-def test_projection_divergence_round_off(name, dtype):
+def test_projection_divergence_round_off(name, method, dtype):
     """White-noise velocity (the worst case: every difference is as large as |u|/h).
 
     Round-off bound: each dense transform sums n terms (n the axis length), so the pressure carries
@@ -71,12 +73,32 @@ def test_projection_divergence_round_off(name, dtype):
     rng = np.random.default_rng(2)
     params = FluidParams(*(jnp.asarray(x, dtype) for x in (1.2, 1.8e-5, 1e-3, np.zeros(3), 0.5)))
     vel = tuple(ops.apply_velocity_bc(jnp.asarray(rng.standard_normal(g.component_shape(c)), dtype), c, g, params.inflow_velocity) for c in range(3))
-    out, _ = project(vel, params, g, PressureSolver(g, "dense", dtype))
+    out, _ = project(vel, params, g, PressureSolver(g, method, dtype))
     umax = max(float(jnp.max(jnp.abs(u))) for u in out)
     rel = float(jnp.max(jnp.abs(ops.divergence(out, g)))) * min(g.spacing) / umax
     assert rel < tol
     flux = ops.boundary_flux(out, g)
     assert abs(float(sum(flux.values()))) < tol * umax * g.size[0] * g.size[1]
+
+
+@pytest.mark.parametrize("name", DCT_FFT)
+def test_dct_fft_equals_dense_and_differentiates(name):
+    """The Neumann–Dirichlet basis by FFT gives the dense eigenbasis solution to round-off, and so does
+    its reverse-mode derivative (a linear solve: d<w, L^-1 r>/dr = L^-1 w, L symmetric)."""
+    g = _grid(CASES[name])
+    rng = np.random.default_rng(4)
+    r, w = (jnp.asarray(rng.standard_normal(g.shape)) for _ in range(2))
+    dense, fft = PressureSolver(g, "dense", np.float64), PressureSolver(g, "dct-fft", np.float64)
+    scale = float(jnp.max(jnp.abs(dense(r))))
+    np.testing.assert_allclose(np.asarray(jax.jit(fft.__call__)(r)), np.asarray(dense(r)), atol=1e-13 * scale)
+    grad = jax.grad(lambda x: jnp.sum(w * fft(x)))(r)
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(dense(w)), atol=1e-13 * float(jnp.max(jnp.abs(dense(w)))))
+
+
+def test_dct_fft_needs_an_outflow_axis_of_even_length():
+    for bc, shape, words in (((W, W, W), (8, 6, 10), "outflow face"), (BED, (8, 6, 9), "even")):
+        with pytest.raises(ValueError, match=words):
+            PressureSolver(Grid(shape, (1.0, 1.0, 1.0), bc), "dct-fft", np.float64)
 
 
 def test_helmholtz_matches_dense_inverse():

@@ -93,18 +93,22 @@ def velocity_line_matrices(grid: Grid, c: int) -> list[np.ndarray]:
     return mats
 
 
-def _transform(Q0, Q1, Q2, x):
-    """``x_ijk -> sum Q0_ia Q1_jb Q2_kc x_abc`` as three plain matmuls without transposes of ``x``.
-
-    (axis 0: one (n0, n0) @ (n0, n1 n2) matmul; axis 1: a batched matmul over axis 0; axis 2:
-    (n0 n1, n2) @ (n2, n2)). About 2x faster on XLA:CPU than tensordot + moveaxis. (XLA turns the
-    broadcast batched matmul into a plain one plus a transpose back; a true batched matmul with ``Q1``
-    repeated ``n0`` times saves ~0.6 ms per transform on 96 x 36 x 272 but embeds an ``n0 n1^2``
-    constant -- 16 MB at 128^3 -- and adds ~0.5 s of compile there: not taken.)
-    """
+def _transform01(Q0, Q1, x):
+    """``x_ijk -> sum Q0_ia Q1_jb x_abk``: axis 0 as one ``(n0, n0) @ (n0, n1 n2)`` matmul, axis 1 as a
+    batched matmul over axis 0 (XLA turns the broadcast batched matmul into a plain one plus a
+    transpose back; a true batched matmul with ``Q1`` repeated ``n0`` times saves ~0.6 ms per
+    transform on 96 x 36 x 272 but embeds an ``n0 n1^2`` constant -- 16 MB at 128^3 -- and adds
+    ~0.5 s of compile there: not taken)."""
     n0, n1, n2 = x.shape
     x = (Q0 @ x.reshape(n0, n1 * n2)).reshape(n0, n1, n2)
-    x = jnp.matmul(Q1[None], x)
+    return jnp.matmul(Q1[None], x)
+
+
+def _transform(Q0, Q1, Q2, x):
+    """``x_ijk -> sum Q0_ia Q1_jb Q2_kc x_abc`` as three plain matmuls without transposes of ``x``
+    (axis 2 as ``(n0 n1, n2) @ (n2, n2)``): about 2x faster on XLA:CPU than tensordot + moveaxis."""
+    n0, n1, n2 = x.shape
+    x = _transform01(Q0, Q1, x)
     return (x.reshape(n0 * n1, n2) @ Q2.T).reshape(n0, n1, n2)
 
 
@@ -153,9 +157,79 @@ def _pseudo_inverse(lam: np.ndarray) -> np.ndarray:
     return np.where(small, 0.0, 1.0 / np.where(small, 1.0, lam))
 
 
+class _NeumannDirichletFFT:
+    """The Neumann–Dirichlet eigenbasis of the last axis applied by FFT: a DCT-IV of even length ``N``
+    through one complex FFT of length ``N/2`` (pre- and post-twiddles; e.g. Britanak, Yip & Rao 2007,
+    "Discrete cosine and sine transforms", ch. 2).
+
+    The pressure line operator with a Neumann end at 0 (wall, inflow) and ``p = 0`` on the face at
+    ``N`` (outflow) has the eigenvectors ``cos(pi (k + 1/2)(j + 1/2) / N)`` and eigenvalues
+    ``(2 cos(pi (k + 1/2) / N) - 2) / h^2``. With ``u_m = x_{2m} + i x_{N-1-2m}`` (m < N/2),
+
+        Y_p = e^{-i pi (4p + 1) / (4N)} FFT_{N/2}(u_m e^{-i pi m / N})_p,
+        X_{2p} = Re Y_p,   X_{N-1-2p} = -Im Y_p
+
+    is the DCT-IV ``X_k = sum_j x_j cos(pi (j + 1/2)(k + 1/2) / N)``, which is its own inverse up to
+    ``2 / N``. The coefficients stay complex between the two transforms: the division by the
+    eigenvalues, the scale ``2 / N`` and the next pre-twiddle are one elementwise pass on ``Y``
+    (``u'_m = X'_{2m} + i X'_{N-1-2m} = inv_even Re Y - i inv_odd Im Y``). An outflow at the low
+    end is the same problem with the axis reversed.
+    """
+
+    def __init__(self, n: int, h: float, flip: bool, dtype):
+        if n % 2:
+            raise ValueError(f"the DCT-IV by FFT needs an even number of cells along the outflow axis, got {n}")
+        self.n, self.flip = n, flip
+        cdtype = jnp.complex64 if np.dtype(dtype) == np.float32 else jnp.complex128
+        m = np.arange(n // 2)
+        self.pre = np.asarray(np.exp(-1j * np.pi * m / n), cdtype)[None, None, :]
+        self.post = np.asarray(np.exp(-1j * np.pi * (4 * m + 1) / (4 * n)), cdtype)[None, None, :]
+        self.lam = (2.0 * np.cos(np.pi * (np.arange(n) + 0.5) / n) - 2.0) / (h * h)
+
+    def split(self, a: np.ndarray):
+        """A mode factor ``(..., N)`` as the (even, odd) halves that multiply ``Re Y`` and ``Im Y``."""
+        return a[..., 0::2], a[..., ::-1][..., 0::2]
+
+    def forward(self, x):
+        if self.flip:
+            x = x[..., ::-1]
+        u = (x[..., 0::2] + 1j * x[..., ::-1][..., 0::2]) * self.pre
+        return jnp.fft.fft(u, axis=-1) * self.post
+
+    def divide_and_inverse(self, Y, inv_even, inv_odd, dtype):
+        """Scale the coefficients (``inv_*`` include ``2 / N``) and transform back to a real field."""
+        u = (inv_even * Y.real - 1j * (inv_odd * Y.imag)) * self.pre
+        Y = jnp.fft.fft(u, axis=-1) * self.post
+        # x_{2p} = Re Y_p and x_{N-1-2p} = -Im Y_p: the odd points, in order, are -Im Y reversed.
+        x = jnp.stack([Y.real, -Y.imag[..., ::-1]], axis=-1).reshape(Y.shape[:-1] + (self.n,)).astype(dtype)
+        return x[..., ::-1] if self.flip else x
+
+
+def dct_fft_applicable(grid: Grid) -> str | None:
+    """``None`` if ``"dct-fft"`` applies to ``grid``, else the reason it does not."""
+    lo, hi = grid.bc[2]
+    ends = {lo, hi}
+    if OUTFLOW not in ends or not ends - {OUTFLOW} <= {WALL, INFLOW} or len(ends) != 2:
+        return f"z faces ({lo}, {hi}): needs an outflow face at one end of z and a wall or inflow face at the other"
+    if grid.shape[2] % 2:
+        return f"{grid.shape[2]} cells along z: needs an even number"
+    return None
+
+
+# Smallest outflow-axis length at which "auto" takes the DCT-IV by FFT (benchmarks/RESULTS.md: the
+# solve alone, dense / dct-fft, is x1.04 at 128 and x1.14 at 192 cells in float64, x0.92 and x1.02
+# in float32; x1.37 / x1.09 at 272 and x1.58 / x1.56 at 420).
+DCT_FFT_MIN_CELLS = 192
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class PressureSolver:
-    """Direct solver of ``L phi = r`` for cell-centred pressure; ``method`` is ``"dense"`` or ``"fft"``."""
+    """Direct solver of ``L phi = r`` for cell-centred pressure.
+
+    ``method``: ``"dense"`` (eigenbasis matmuls on every axis, any boundaries); ``"fft"`` (``rfftn``,
+    all-periodic grids); ``"dct-fft"`` (eigenbasis matmuls along x and y, the Neumann–Dirichlet
+    basis of the outflow axis z by FFT, :class:`_NeumannDirichletFFT`).
+    """
 
     grid: Grid
     method: str
@@ -167,6 +241,22 @@ class PressureSolver:
             diag = FastDiagSolver.from_matrices(mats, self.dtype)
             object.__setattr__(self, "_diag", diag)
             object.__setattr__(self, "_inv", np.asarray(_pseudo_inverse(diag.eigenvalue_sum()), self.dtype))
+        elif self.method == "dct-fft":
+            why = dct_fft_applicable(self.grid)
+            if why:
+                raise ValueError(f"poisson method 'dct-fft': {why}")
+            lo, _ = self.grid.bc[2]
+            z = _NeumannDirichletFFT(self.grid.shape[2], self.grid.spacing[2], lo == OUTFLOW, self.dtype)
+            Q, lam = [], []
+            for A in mats[:2]:
+                la, Qa = np.linalg.eigh(A)
+                Q.append(np.asarray(Qa, self.dtype))
+                lam.append(la)
+            lsum = lam[0][:, None, None] + lam[1][None, :, None] + z.lam[None, None, :]
+            inv = _pseudo_inverse(lsum) * (2.0 / self.grid.shape[2])  # 2/N: the DCT-IV applied twice
+            object.__setattr__(self, "_z", z)
+            object.__setattr__(self, "_Q01", tuple(Q))
+            object.__setattr__(self, "_inv", tuple(np.asarray(a, self.dtype) for a in z.split(inv)))
         elif self.method == "fft":
             if not all(self.grid.periodic(a) for a in range(3)):
                 raise ValueError("poisson method 'fft' needs a grid periodic on all axes")
@@ -182,13 +272,22 @@ class PressureSolver:
     def __call__(self, r):
         if self.method == "dense":
             return self._diag.poisson(r, self._inv)
+        if self.method == "dct-fft":
+            Q0, Q1 = self._Q01
+            Y = self._z.forward(_transform01(Q0.T, Q1.T, r))
+            return _transform01(Q0, Q1, self._z.divide_and_inverse(Y, *self._inv, r.dtype))
         rh = jnp.fft.rfftn(r)
         return jnp.fft.irfftn(rh * self._inv, s=r.shape).astype(r.dtype)
 
 
 def default_poisson_method(grid: Grid) -> str:
-    """The faster method by benchmark: FFT when every axis is periodic, dense eigenbases otherwise."""
-    return "fft" if all(grid.periodic(a) for a in range(3)) else "dense"
+    """The faster method by benchmark: ``"fft"`` when every axis is periodic; ``"dct-fft"`` for an
+    outflow axis z of at least :data:`DCT_FFT_MIN_CELLS` (even) cells; dense eigenbases otherwise."""
+    if all(grid.periodic(a) for a in range(3)):
+        return "fft"
+    if dct_fft_applicable(grid) is None and grid.shape[2] >= DCT_FFT_MIN_CELLS:
+        return "dct-fft"
+    return "dense"
 
 
 def check_bcs_solvable(grid: Grid) -> None:
