@@ -9,11 +9,14 @@ when the solver is built). Then ``(alpha + beta L) x = r`` is solved exactly by
 
 three small dense matmuls forward and three back (Lynch, Rice & Thomas 1964, "fast diagonalisation";
 the jax-cfd ``solve_fast_diag`` idea extended to walls and outflow). The eigenbases are exactly the
-DCT-II basis (Neumann), the DCT-IV-like basis (Neumann–Dirichlet: wall below, outflow above), and the
-Fourier basis (periodic), so this *is* the spectral solver, applied by matmul. On all-periodic grids the
-same eigenvalues are applied by ``rfftn`` instead (``method="fft"``), which the benchmark
-``benchmarks/fluid_step.py`` shows is faster there; on bounded boxes the dense matmuls beat the
-FFT-based DCT of ``jax.scipy.fft`` on this machine (see ``../shared/DESIGN.md`` and RESULTS.md).
+DCT-II basis (Neumann), the DCT-IV basis (Neumann–Dirichlet: wall below, outflow above), and the
+Fourier basis (periodic), so this *is* the spectral solver, applied by matmul; along axis 0 a
+persymmetric basis (the same condition at both ends) is applied as two half-size matmuls on the
+folded field (:class:`_Axis0Basis`). On all-periodic grids the same eigenvalues are applied by
+``rfftn`` instead (``method="fft"``); for a long outflow axis z the DCT-IV is applied through a
+half-length complex FFT (``method="dct-fft"``, :class:`_NeumannDirichletFFT`). Which is faster was
+measured with ``benchmarks/fluid_step.py`` (RESULTS.md) and is what ``default_poisson_method`` picks;
+``jax.scipy.fft``'s DCT was slower than the dense matmuls on bounded boxes (``../shared/DESIGN.md``).
 
 1-D operators (``h`` the spacing; rows scaled by ``1/h^2``):
 
@@ -93,23 +96,67 @@ def velocity_line_matrices(grid: Grid, c: int) -> list[np.ndarray]:
     return mats
 
 
-def _transform01(Q0, Q1, x):
-    """``x_ijk -> sum Q0_ia Q1_jb x_abk``: axis 0 as one ``(n0, n0) @ (n0, n1 n2)`` matmul, axis 1 as a
-    batched matmul over axis 0 (XLA turns the broadcast batched matmul into a plain one plus a
-    transpose back; a true batched matmul with ``Q1`` repeated ``n0`` times saves ~0.6 ms per
-    transform on 96 x 36 x 272 but embeds an ``n0 n1^2`` constant -- 16 MB at 128^3 -- and adds
-    ~0.5 s of compile there: not taken)."""
-    n0, n1, n2 = x.shape
-    x = (Q0 @ x.reshape(n0, n1 * n2)).reshape(n0, n1, n2)
-    return jnp.matmul(Q1[None], x)
+class _Axis0Basis:
+    """The eigenbasis of axis 0 (the outermost), applied as a left matmul on ``(n0, n1 n2)``.
+
+    Where the line operator is persymmetric (the same end condition at both ends: walls, inflow
+    beside wall, two outflows) with a simple spectrum and ``n0`` even, every eigenvector is
+    symmetric or antisymmetric about the middle, and the transform splits in two halves: with
+    ``s_j = x_j + x_{n-1-j}`` and ``d_j = x_j - x_{n-1-j}`` (``j < n/2``) the symmetric modes are
+    ``Ce^T s`` and the antisymmetric ones ``Co^T d``, half the flops of the dense matmul; the inverse
+    gives ``E = Ce X_e``, ``O = Co X_o`` and ``x = [E + O, reversed(E - O)]``. The modes are then
+    ordered (symmetric, antisymmetric), and :attr:`lam` in that order. Solve alone, dense / split:
+    x1.45 (128^3) and x1.32 (96 x 36 x 272) in float64, x1.39 and x1.32 in float32 (RESULTS.md). The
+    same split of the middle axis (whose transform needs transposes anyway) gave x1.16, x0.93, x1.00:
+    not taken.
+    """
+
+    def __init__(self, A: np.ndarray, dtype):
+        lam, Q = np.linalg.eigh(A)
+        n = A.shape[0]
+        parity = np.zeros(n)
+        if n % 2 == 0 and np.allclose(A[::-1, ::-1], A, rtol=0, atol=1e-12 * np.abs(A).max()):
+            for k in range(n):
+                for sign in (1.0, -1.0):
+                    if np.allclose(Q[::-1, k], sign * Q[:, k], rtol=0, atol=1e-9):
+                        parity[k] = sign
+        self.split = bool(np.all(parity != 0) and np.sum(parity > 0) == n // 2)
+        if self.split:
+            h = n // 2
+            even, odd = np.flatnonzero(parity > 0), np.flatnonzero(parity < 0)
+            self.C = np.asarray(np.stack([Q[:h, even], Q[:h, odd]]), dtype)  # (2, n/2, n/2)
+            self.CT = np.ascontiguousarray(np.swapaxes(self.C, 1, 2))
+            self.lam = np.concatenate([lam[even], lam[odd]])
+        else:
+            self.Q = np.asarray(Q, dtype)
+            self.lam = lam
+
+    def forward(self, x):
+        """``(n0, m) -> (n0, m)`` coefficients (modes in :attr:`lam`'s order)."""
+        if not self.split:
+            return self.Q.T @ x
+        h = x.shape[0] // 2
+        a, b = x[:h], x[::-1][:h]
+        return jnp.matmul(self.CT, jnp.stack([a + b, a - b])).reshape(x.shape)
+
+    def inverse(self, X):
+        if not self.split:
+            return self.Q @ X
+        h = X.shape[0] // 2
+        Z = jnp.matmul(self.C, X.reshape(2, h, -1))
+        return jnp.concatenate([Z[0] + Z[1], (Z[0] - Z[1])[::-1]], axis=0)
 
 
-def _transform(Q0, Q1, Q2, x):
-    """``x_ijk -> sum Q0_ia Q1_jb Q2_kc x_abc`` as three plain matmuls without transposes of ``x``
-    (axis 2 as ``(n0 n1, n2) @ (n2, n2)``): about 2x faster on XLA:CPU than tensordot + moveaxis."""
+def _transform01(b0: _Axis0Basis, Q1, x, inverse: bool):
+    """Axes 0 and 1 of ``x (n0, n1, n2)``: axis 0 by :class:`_Axis0Basis` on ``(n0, n1 n2)``, axis 1
+    by ``Q1`` (its transpose for the forward transform) as a batched matmul over axis 0 (XLA turns
+    the broadcast batched matmul into a plain one plus a transpose back; a true batched matmul with
+    ``Q1`` repeated ``n0`` times saves ~0.6 ms per transform on 96 x 36 x 272 but embeds an
+    ``n0 n1^2`` constant -- 16 MB at 128^3 -- and adds ~0.5 s of compile there: not taken)."""
     n0, n1, n2 = x.shape
-    x = _transform01(Q0, Q1, x)
-    return (x.reshape(n0 * n1, n2) @ Q2.T).reshape(n0, n1, n2)
+    f = b0.inverse if inverse else b0.forward
+    x = f(x.reshape(n0, n1 * n2)).reshape(n0, n1, n2)
+    return jnp.matmul((Q1 if inverse else Q1.T)[None], x)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -117,30 +164,37 @@ class FastDiagSolver:
     """Solves ``(alpha + beta L) x = r`` exactly for the Kronecker-sum operator ``L``.
 
     Built outside jit from float64 eigendecompositions; ``alpha``/``beta`` may be traced arrays, so the
-    viscous Helmholtz problem keeps viscosity and time step differentiable.
+    viscous Helmholtz problem keeps viscosity and time step differentiable. Axis 2 is applied as
+    ``(n0 n1, n2) @ (n2, n2)``: three plain matmuls without transposes of ``x`` are about 2x faster on
+    XLA:CPU than tensordot + moveaxis. Coefficients are in the *spectral order* of
+    :meth:`eigenvalue_sum` (axis 0's modes as :class:`_Axis0Basis` orders them).
     """
 
-    Q: tuple  # three (n_a, n_a) orthogonal matrices, in the working dtype
-    lam: tuple  # three (n_a,) eigenvalue vectors, float64 numpy
+    b0: _Axis0Basis
+    Q1: np.ndarray  # (n1, n1) orthogonal, working dtype
+    Q2: np.ndarray  # (n2, n2)
+    lam: tuple  # three eigenvalue vectors, float64 numpy, in spectral order
 
     @classmethod
     def from_matrices(cls, mats, dtype):
-        Qs, lams = [], []
-        for A in mats:
-            lam, Q = np.linalg.eigh(A)
-            Qs.append(np.asarray(Q, dtype=dtype))
-            lams.append(lam)
-        return cls(tuple(Qs), tuple(lams))
+        b0 = _Axis0Basis(mats[0], dtype)
+        lam1, Q1 = np.linalg.eigh(mats[1])
+        lam2, Q2 = np.linalg.eigh(mats[2])
+        return cls(b0, np.asarray(Q1, dtype), np.asarray(Q2, dtype), (b0.lam, lam1, lam2))
 
     def eigenvalue_sum(self):
         lx, ly, lz = self.lam
         return lx[:, None, None] + ly[None, :, None] + lz[None, None, :]
 
     def forward(self, r):
-        return _transform(self.Q[0].T, self.Q[1].T, self.Q[2].T, r)
+        n0, n1, n2 = r.shape
+        x = _transform01(self.b0, self.Q1, r, inverse=False)
+        return (x.reshape(n0 * n1, n2) @ self.Q2).reshape(n0, n1, n2)
 
     def inverse(self, r):
-        return _transform(self.Q[0], self.Q[1], self.Q[2], r)
+        n0, n1, n2 = r.shape
+        x = (r.reshape(n0 * n1, n2) @ self.Q2.T).reshape(n0, n1, n2)
+        return _transform01(self.b0, self.Q1, x, inverse=True)
 
     def solve(self, r, alpha, beta):
         lam = jnp.asarray(self.eigenvalue_sum(), dtype=r.dtype)
@@ -247,15 +301,12 @@ class PressureSolver:
                 raise ValueError(f"poisson method 'dct-fft': {why}")
             lo, _ = self.grid.bc[2]
             z = _NeumannDirichletFFT(self.grid.shape[2], self.grid.spacing[2], lo == OUTFLOW, self.dtype)
-            Q, lam = [], []
-            for A in mats[:2]:
-                la, Qa = np.linalg.eigh(A)
-                Q.append(np.asarray(Qa, self.dtype))
-                lam.append(la)
-            lsum = lam[0][:, None, None] + lam[1][None, :, None] + z.lam[None, None, :]
+            b0 = _Axis0Basis(mats[0], self.dtype)
+            lam1, Q1 = np.linalg.eigh(mats[1])
+            lsum = b0.lam[:, None, None] + lam1[None, :, None] + z.lam[None, None, :]
             inv = _pseudo_inverse(lsum) * (2.0 / self.grid.shape[2])  # 2/N: the DCT-IV applied twice
             object.__setattr__(self, "_z", z)
-            object.__setattr__(self, "_Q01", tuple(Q))
+            object.__setattr__(self, "_b01", (b0, np.asarray(Q1, self.dtype)))
             object.__setattr__(self, "_inv", tuple(np.asarray(a, self.dtype) for a in z.split(inv)))
         elif self.method == "fft":
             if not all(self.grid.periodic(a) for a in range(3)):
@@ -273,9 +324,9 @@ class PressureSolver:
         if self.method == "dense":
             return self._diag.poisson(r, self._inv)
         if self.method == "dct-fft":
-            Q0, Q1 = self._Q01
-            Y = self._z.forward(_transform01(Q0.T, Q1.T, r))
-            return _transform01(Q0, Q1, self._z.divide_and_inverse(Y, *self._inv, r.dtype))
+            b0, Q1 = self._b01
+            Y = self._z.forward(_transform01(b0, Q1, r, inverse=False))
+            return _transform01(b0, Q1, self._z.divide_and_inverse(Y, *self._inv, r.dtype), inverse=True)
         rh = jnp.fft.rfftn(r)
         return jnp.fft.irfftn(rh * self._inv, s=r.shape).astype(r.dtype)
 
