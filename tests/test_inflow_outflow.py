@@ -53,7 +53,16 @@ REST = {"kind": "rest"}
     ],
 )
 def test_every_step_conserves_mass(precision, initial, tol):
-    cfg = _cfg(precision, initial)
+    _check_mass(_cfg(precision, initial), tol)
+
+
+@pytest.mark.parametrize("precision,tol", [("float64", 1e-12), ("float32", 5 * np.finfo(np.float32).eps * 16)])
+def test_every_step_conserves_mass_with_the_outflow_axis_by_fft(precision, tol):
+    """The same from rest with ``numerics.poisson = "dct-fft"`` (the outflow axis's basis by FFT)."""
+    _check_mass(_cfg(precision, REST).replace({"numerics.poisson": "dct-fft"}), tol)
+
+
+def _check_mass(cfg, tol):
     final, d = _run(cfg, cfg.run.steps)
     div, imbalance = d["relative_divergence"], d["outflow_minus_inflow"] / d["inflow_flux"]
     assert np.all(np.asarray(div) < tol)
