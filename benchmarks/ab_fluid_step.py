@@ -29,6 +29,9 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 
 
+BED_BC = (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow"))
+
+
 def old_package(rev: str, where: Path) -> str:
     tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fluidbed_jax"], check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(where)], input=tar, check=True)
@@ -41,7 +44,7 @@ def build(pkg, shape, dtype, steps, poisson=None):
     S = importlib.import_module(pkg + ".fluid.step")
     G = importlib.import_module(pkg + ".grid")
     h = 1.0 / 6500
-    g = G.Grid(shape, tuple(k * h for k in shape), (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow")))
+    g = G.Grid(shape, tuple(k * h for k in shape), BED_BC)
     params = S.FluidParams(*(jnp.asarray(x, dtype) for x in (1.2, 1.8e-5, 1e-5, np.zeros(3), 0.5)))
     rng = np.random.default_rng(0)
     st = S.zero_state(g, dtype)
@@ -72,7 +75,7 @@ def main(argv=None):
             from fluidbed_jax.fluid.poisson import default_poisson_method
             from fluidbed_jax.grid import Grid
 
-            poisson = default_poisson_method(Grid(shape, tuple(float(k) for k in shape), (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow"))))
+            poisson = default_poisson_method(Grid(shape, tuple(float(k) for k in shape), BED_BC))
         variants = {"new": build("fluidbed_jax", shape, dtype, a.steps, poisson), "old": build(old_pkg, shape, dtype, a.steps)}
     out = {k: c(*args) for k, (c, args) in variants.items()}
     diff = max(float(np.abs(np.asarray(x) - np.asarray(y)).max())

@@ -105,7 +105,7 @@ def main():
             bw = copy_bandwidth(shape, dtype)
             row["copy_GBps"] = bw / 1e9
             # the pressure method "auto" picks for the bed's boundaries (dense or dct-fft by the z length)
-            method = default_poisson_method(Grid(shape, tuple(float(n) for n in shape), BED_BC))
+            method = default_poisson_method(Grid(shape, tuple(float(k) for k in shape), BED_BC))
             row["poisson_method"] = method
             variants = {
                 "ours": lambda k, shape=shape, dtype=dtype: ours(shape, dtype, BED_BC, "explicit", method, k, None),
@@ -123,7 +123,7 @@ def main():
             c, t = ours(shape, dtype, PER_BC, "explicit", "fft", args.steps, args.repeats)
             row.update(ours_periodic_fft_ns=t / n * 1e9)
             row["poisson_dense_bed_ms"] = poisson_only(shape, dtype, BED_BC, "dense", args.repeats) * 1e3
-            applies = dct_fft_applicable(Grid(shape, tuple(float(n) for n in shape), BED_BC)) is None
+            applies = dct_fft_applicable(Grid(shape, tuple(float(k) for k in shape), BED_BC)) is None
             row["poisson_dctfft_bed_ms"] = poisson_only(shape, dtype, BED_BC, "dct-fft", args.repeats) * 1e3 if applies else float("nan")
             row["poisson_dense_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "dense", args.repeats) * 1e3
             row["poisson_fft_periodic_ms"] = poisson_only(shape, dtype, PER_BC, "fft", args.repeats) * 1e3

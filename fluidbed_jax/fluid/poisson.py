@@ -105,10 +105,10 @@ class _Axis0Basis:
     ``s_j = x_j + x_{n-1-j}`` and ``d_j = x_j - x_{n-1-j}`` (``j < n/2``) the symmetric modes are
     ``Ce^T s`` and the antisymmetric ones ``Co^T d``, half the flops of the dense matmul; the inverse
     gives ``E = Ce X_e``, ``O = Co X_o`` and ``x = [E + O, reversed(E - O)]``. The modes are then
-    ordered (symmetric, antisymmetric), and :attr:`lam` in that order. Solve alone, dense / split:
-    x1.45 (128^3) and x1.32 (96 x 36 x 272) in float64, x1.39 and x1.32 in float32 (RESULTS.md). The
-    same split of the middle axis (whose transform needs transposes anyway) gave x1.16, x0.93, x1.00:
-    not taken.
+    ordered (symmetric, antisymmetric), and :attr:`lam` in that order. The axis-0 transform pair
+    alone, dense / split: x1.45 (128^3) and x1.32 (96 x 36 x 272) in float64, x1.39 and x1.32 in
+    float32; the whole Poisson solve x1.06 and x1.08 (RESULTS.md). The same split of the middle axis
+    (whose transform needs transposes anyway) gave nothing in the whole step: not taken.
     """
 
     def __init__(self, A: np.ndarray, dtype):

@@ -127,9 +127,12 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         a0 = jnp.where(first, 0.0, -0.5).astype(dtype)
         nu = params.viscosity / params.density
         u_in = params.inflow_at((state.step + 1).astype(dtype) * dt)
+        def explicit_rhs(h1, h0, grad_p):  # AB2 of the explicit terms minus the old pressure gradient
+            return a1 * h1 + a0 * h0 - grad_p / params.density
+
         vel = []
         for c in range(3):
-            rhs = a1 * H[c] + a0 * state.tendency[c] - ops.gradient(state.p, c, grid) / params.density
+            rhs = explicit_rhs(H[c], state.tendency[c], ops.gradient(state.p, c, grid))
             if helmholtz is not None:
                 u = state.vel[c] + helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
                 vel.append(ops.apply_velocity_bc(u, c, grid, u_in))
@@ -140,7 +143,7 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
             u = ops.apply_velocity_bc(state.vel[c] + dt * rhs, c, grid, u_in, outflow=False)
             for face, src in ops.outflow_faces(grid, c):
                 u0, h1, h0 = (ops.take(x, c, src, src + 1) for x in (state.vel[c], H[c], state.tendency[c]))
-                plane = u0 + dt * (a1 * h1 + a0 * h0 - ops.gradient_at(state.p, c, grid, src) / params.density)
+                plane = u0 + dt * explicit_rhs(h1, h0, ops.gradient_at(state.p, c, grid, src))
                 start = [0, 0, 0]
                 start[c] = face
                 u = jax.lax.dynamic_update_slice(u, plane, tuple(start))
