@@ -4,8 +4,8 @@ van der Hoef & Kuipers 2013, Section 3).
 For every sampled snapshot of a bed run and every particle:
 
 1. coarse-grain the DNS onto a DEM-like grid of cells about ``cell_diameters * d`` wide (the paper's
-   DEM used ~3 d; the coarse cells are unions of fine cells, so each axis uses the divisor of its
-   fine cell count closest to that size):
+   DEM used ~3 d; per axis the cell count whose cell size is closest to that; coarse cells need not
+   be unions of fine cells, :func:`fluidbed_jax.closures.coarse_grain.overlap_matrix`):
 
    * porosity ``eps`` per coarse cell, by each filter: ``"exact"`` (exact sphere–cell volume
      overlap) and ``"gaussian"`` (each sphere's volume spread by a Gaussian of standard deviation
@@ -19,18 +19,40 @@ For every sampled snapshot of a bed run and every particle:
 2. interpolate ``eps``, ``u`` and ``grad P`` to the particle centre (trilinear, as DEM codes do);
 
 3. evaluate each closure ``F_A(eps, Re)`` (:mod:`fluidbed_jax.closures.drag`, convention A) with
-   ``Re = rho d eps |u - v| / mu``: DEM drag ``F_d = 3 pi mu d eps F_A (u - v)``, DEM total force
-   ``F_DEM = F_d - V_p grad P`` (seed Eq. 2);
+   ``Re = rho d eps |u - v| / mu``: the closure's drag ``F_d = 3 pi mu d eps F_A (u - v)`` and its
+   total gas–solid force by the paper's Eq. 1, ``F_d / eps = 3 pi mu d F_A (u - v)`` (in a
+   homogeneous suspension the mean pressure gradient carries ``(1 - eps)/eps`` of the drag, so
+   drag plus pressure force is ``F_d / eps``);
 
 4. the DNS total gas–solid force is ``F_DNS = F_h - rho_f V_p g`` (the IB force plus the inner-fluid
-   term, :mod:`fluidbed_jax.coupled`, plus the hydrostatic buoyancy the DNS pressure leaves out). Its
-   drag part is defined as ``F_DNS + V_p grad P`` with the same coarse pressure gradient, so both
-   forces split the same way.
+   term, :mod:`fluidbed_jax.coupled`, plus the hydrostatic buoyancy the DNS pressure leaves out), and
+   its drag part ``F_DNS + V_p grad P`` with the coarse pressure gradient ``grad P``.
 
-The summary reports ``<F_DEM,z> / <F_DNS,z>`` per closure and filter (the paper: about 0.67), the
-distribution of the per-particle ratio, and the ratio in bins of local porosity and of the particle's
-velocity fluctuation (its speed relative to the mean velocity of the particles in its coarse cell:
-a local granular temperature).
+Three ratios of particle means of the vertical components, per closure and filter:
+
+* ``eq1_total = <F_d / eps> / <F_DNS + rho_f V_p g>``: the closure's total force by Eq. 1 against
+  the DNS total force, the paper's metric (its "about 33 % smaller" is this ratio at about 0.67)
+  and the headline ``mean_ratio``. Eq. 1 is derived with the pressure less its hydrostatic part
+  (:mod:`fluidbed_jax.closures.drag`), so its DNS counterpart is the DNS force without the
+  hydrostatic buoyancy ``-rho_f V_p g`` (the force the DNS pressure itself exerts); for air the
+  difference is ``rho_f / rho_p`` = 0.12 %;
+* ``drag = <F_d> / <F_DNS + V_p grad P>``: drag against drag, both without the coarse pressure part;
+* ``model_a = <F_d - V_p grad P> / <F_DNS>``: the closure's drag plus the *DNS* pressure force, the
+  force a model-A CFD-DEM code would apply if it had the DNS pressure. The shared pressure part pulls
+  it toward 1: in a homogeneous bed in equilibrium it is ``r eps + 1 - eps`` where the other two
+  are ``r``.
+
+Beside them, per closure and filter, the particle-averaged local porosity ``<eps>`` and the
+homogeneous-equilibrium prediction ``F_A(<eps>, Re_0) / F_needed(<eps>)``, with ``Re_0 = rho d U0 / mu``
+and ``F_needed = eps (rho_p - rho) g V_p / (3 pi mu d U0)`` (the drag that carries the buoyant
+weight in a homogeneous bed at the superficial velocity ``U0``): how much of the measured ratio the
+bed's mean porosity alone explains. In that bed ``eq1_total = drag = `` the prediction. Per run,
+``<pressure force> / weight`` (the coarse pressure force with its hydrostatic part, over the
+buoyant weight ``W``: ``1 - eps + rho_f / (rho_p - rho_f)`` in homogeneous equilibrium).
+
+The summary also gives the distribution of the per-particle Eq. 1 ratio, and that ratio in bins of
+local porosity and of the particle's velocity fluctuation (its speed relative to the mean velocity
+of the particles in its coarse cell: a local granular temperature).
 """
 
 from __future__ import annotations
@@ -53,12 +75,12 @@ FILTERS = ("exact", "gaussian")
 
 
 def coarse_shape(grid: Grid, target: float) -> tuple:
-    """Per axis the coarse cell count dividing the fine count whose cell size is closest to ``target`` (m)."""
+    """Per axis the coarse cell count (at most the fine count) whose cell size is closest to
+    ``target`` (m) in ratio."""
     out = []
     for a in range(3):
         n, L = grid.shape[a], grid.size[a]
-        divisors = [m for m in range(1, n + 1) if n % m == 0]
-        out.append(min(divisors, key=lambda m: abs(math.log((L / m) / target))))
+        out.append(min(range(1, n + 1), key=lambda m: (abs(math.log((L / m) / target)), m)))
     return tuple(out)
 
 
@@ -92,21 +114,17 @@ def analyze_snapshot(vel, p, pos, pvel, force, cfg, *, cell_diameters=3.0, closu
     f_dns = np.asarray(force, np.float64) - rho * vp * g[None, :]
     pressure_force = -vp * gradp_p
     out = {"F_dns": f_dns, "pressure_force": pressure_force, "F_dns_drag": f_dns - pressure_force, "gas_velocity": u_p}
-    eps_all, fdem, fdrag = [], [], []
+    eps_all, fdrag = [], []
     for filt in filters:
         eps_p = np.clip(np.asarray(cg.interpolate(_porosity(filt, pos, R, coarse, d), coarse, pos)), 1e-3, 1.0)
         eps_all.append(eps_p)
         slip = u_p - pvel
-        row, rowd = [], []
-        for name in closures:
-            fd = np.asarray(drag_force(name, jnp.asarray(eps_p), jnp.asarray(slip), d, rho, mu))
-            rowd.append(fd)
-            row.append(fd + pressure_force)
-        fdem.append(row)
-        fdrag.append(rowd)
+        fdrag.append([np.asarray(drag_force(name, jnp.asarray(eps_p), jnp.asarray(slip), d, rho, mu)) for name in closures])
     out["porosity"] = np.stack(eps_all, axis=-1)  # (N, filter)
-    out["F_dem"] = np.stack([np.stack(r, axis=1) for r in fdem], axis=2)  # (N, closure, filter, 3)
-    out["F_dem_drag"] = np.stack([np.stack(r, axis=1) for r in fdrag], axis=2)
+    drag = np.stack([np.stack(r, axis=1) for r in fdrag], axis=2)  # (N, closure, filter, 3)
+    out["F_dem_drag"] = drag
+    out["F_dem"] = drag / out["porosity"][:, None, :, None]  # Eq. 1: the closure's total force F_d / eps
+    out["F_dem_model_a"] = drag + pressure_force[:, None, None, :]
     # local velocity fluctuation: speed relative to the mean particle velocity of its coarse cell
     idx = np.stack([np.clip((np.asarray(pos)[:, a] / coarse.spacing[a]).astype(int), 0, coarse.shape[a] - 1) for a in range(3)], 1)
     flat = np.ravel_multi_index(idx.T, coarse.shape)
@@ -218,6 +236,34 @@ def bed_statistics(run_path, *, t_start=0.0) -> dict:
     return out
 
 
+def snapshot_dataset(recs, times, closures, filters, cfg, **attrs) -> xr.Dataset:
+    """The per-(time, particle) dataset from :func:`analyze_snapshot` records (one per time)."""
+    recs = [dict(r) for r in recs]
+    cshape = recs[0].pop("coarse_shape")
+    for r in recs[1:]:
+        r.pop("coarse_shape")
+    stack = {k: np.stack([r[k] for r in recs]) for k in recs[0]}
+    n = stack["F_dns"].shape[1]
+    coords = {"time": np.asarray(times), "particle": np.arange(n), "xyz": ["x", "y", "z"],
+              "closure": list(closures), "filter": list(filters)}
+    per_pc = ("time", "particle", "closure", "filter", "xyz")
+    dims = {
+        "F_dns": ("time", "particle", "xyz"), "pressure_force": ("time", "particle", "xyz"),
+        "F_dns_drag": ("time", "particle", "xyz"), "gas_velocity": ("time", "particle", "xyz"),
+        "porosity": ("time", "particle", "filter"), "velocity_fluctuation_sq": ("time", "particle"),
+        "F_dem": per_pc, "F_dem_drag": per_pc, "F_dem_model_a": per_pc,
+    }
+    units = {"F_dns": "N", "pressure_force": "N", "F_dns_drag": "N", "gas_velocity": "m/s", "porosity": "1",
+             "velocity_fluctuation_sq": "m^2/s^2", "F_dem": "N", "F_dem_drag": "N", "F_dem_model_a": "N"}
+    out = xr.Dataset({k: (dims[k], v, {"units": units[k]}) for k, v in stack.items()}, coords=coords)
+    out.attrs.update(coarse_cells=json.dumps([int(c) for c in cshape]),
+                     convention="F_dem_drag = 3 pi mu d eps F_A(eps, Re) (u - v); F_dem = F_dem_drag / eps (Eq. 1, total); "
+                                "F_dem_model_a = F_dem_drag - V_p grad P; F_dns = IB + inner-fluid force - rho_f V_p g; "
+                                "F_dns_drag = F_dns + V_p grad P", **attrs)
+    out.attrs.update(equilibrium_attrs(cfg))
+    return out
+
+
 def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None, filters=FILTERS,
             solid_method="subsample") -> tuple[xr.Dataset, dict]:
     """Analyze the snapshots of a bed run with ``time >= t_start`` (every ``every``-th).
@@ -246,45 +292,71 @@ def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None
             cfg, cell_diameters=cell_diameters, closures=closures, filters=filters, solid_method=solid_method,
         )
         recs.append(rec)
-    cshape = recs[0].pop("coarse_shape")
-    for r in recs[1:]:
-        r.pop("coarse_shape")
-    stack = {k: np.stack([r[k] for r in recs]) for k in recs[0]}
-    n = stack["F_dns"].shape[1]
-    coords = {"time": ds["time"].values[times], "particle": np.arange(n), "xyz": ["x", "y", "z"],
-              "closure": closures, "filter": list(filters)}
-    dims = {
-        "F_dns": ("time", "particle", "xyz"), "pressure_force": ("time", "particle", "xyz"),
-        "F_dns_drag": ("time", "particle", "xyz"), "gas_velocity": ("time", "particle", "xyz"),
-        "porosity": ("time", "particle", "filter"), "velocity_fluctuation_sq": ("time", "particle"),
-        "F_dem": ("time", "particle", "closure", "filter", "xyz"), "F_dem_drag": ("time", "particle", "closure", "filter", "xyz"),
-    }
-    units = {"F_dns": "N", "pressure_force": "N", "F_dns_drag": "N", "gas_velocity": "m/s", "porosity": "1",
-             "velocity_fluctuation_sq": "m^2/s^2", "F_dem": "N", "F_dem_drag": "N"}
-    out = xr.Dataset({k: (dims[k], v, {"units": units[k]}) for k, v in stack.items()}, coords=coords)
-    out.attrs.update(run=str(run_path), coarse_cells=json.dumps(list(cshape)), cell_diameters=cell_diameters,
-                     convention="F_dem = 3 pi mu d eps F_A(eps, Re) (u - v) - V_p grad P; F_dns = IB + inner-fluid force - rho_f V_p g")
+    out = snapshot_dataset(recs, ds["time"].values[times], closures, filters, cfg, run=str(run_path),
+                           cell_diameters=cell_diameters)
     ds.close()
     summary = summarize(out)
     summary["bed"] = bed_statistics(run_path, t_start=t_start)
     return out, summary
 
 
+def equilibrium_attrs(cfg) -> dict:
+    """What the homogeneous-equilibrium prediction needs: ``U0`` (the inflow velocity, m/s; 0 without
+    an inflow), gas density and viscosity, particle diameter and the buoyant weight of one particle (N)."""
+    pt = cfg.particles
+    vp = math.pi * pt.diameter**3 / 6.0
+    g = float(np.linalg.norm(pt.gravity))
+    u0 = float(cfg.boundary.inflow_velocity)  # 0 unless a face is an inflow (config validation)
+    return {"superficial_velocity": u0, "gas_density": cfg.fluid.density, "gas_viscosity": cfg.fluid.viscosity,
+            "diameter": pt.diameter, "buoyant_weight": (pt.density - cfg.fluid.density) * vp * g,
+            "hydrostatic_buoyancy": cfg.fluid.density * vp * g}
+
+
+def equilibrium_ratio(closure, porosity, superficial_velocity, diameter, density, viscosity, buoyant_weight) -> float:
+    """``F_A(eps, Re_0) / F_needed(eps)``: a closure's drag over the drag that carries the buoyant weight
+    ``W`` in a homogeneous bed at porosity ``eps`` and superficial gas velocity ``U0``, particles at
+    rest, ``F_needed = eps W / (3 pi mu d U0)``, ``Re_0 = rho d U0 / mu``. In that bed all three
+    ratios of :func:`summarize` but ``model_a`` equal it. ``nan`` without gas flow or weight."""
+    if not superficial_velocity > 0 or not buoyant_weight > 0:
+        return math.nan
+    eps = float(porosity)
+    slip = jnp.asarray([[0.0, 0.0, superficial_velocity / eps]])  # interstitial slip u - v
+    fd = float(np.asarray(drag_force(closure, jnp.asarray([eps]), slip, diameter, density, viscosity))[0, 2])
+    return fd / (eps * buoyant_weight)  # (F_d / eps) / W
+
+
+def _none_if_nan(x):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
 def summarize(a: xr.Dataset) -> dict:
+    """The summary of an :func:`analyze` dataset: the three ratios (module docstring) per closure and
+    filter, with the mean porosity, the homogeneous-equilibrium prediction, the per-particle
+    distribution and binned ratios; per run the mean DNS force and ``<pressure force> / weight``."""
     fz = a["F_dns"].sel(xyz="z")
-    res = {"snapshots": int(a.sizes["time"]), "particles": int(a.sizes["particle"]),
-           "coarse_cells": json.loads(a.attrs["coarse_cells"]), "mean_F_dns_z_N": float(fz.mean()), "ratio": {}}
     mean_dns = float(fz.mean())
+    fz_eq1 = fz - float(a.attrs.get("hydrostatic_buoyancy", 0.0))  # the DNS force without the hydrostatic buoyancy
+    mean_eq1 = float(fz_eq1.mean())
+    mean_dns_drag = float(a["F_dns_drag"].sel(xyz="z").mean())
+    weight = float(a.attrs.get("buoyant_weight", math.nan))
+    res = {"snapshots": int(a.sizes["time"]), "particles": int(a.sizes["particle"]),
+           "coarse_cells": json.loads(a.attrs["coarse_cells"]), "mean_F_dns_z_N": mean_dns,
+           "mean_F_dns_drag_z_N": mean_dns_drag,
+           "pressure_force_over_weight": _none_if_nan(float(a["pressure_force"].sel(xyz="z").mean()) / weight) if weight > 0 else None,
+           "F_dns_over_weight": _none_if_nan(mean_dns / weight) if weight > 0 else None,
+           "mean_porosity": {str(f): float(a["porosity"].sel(filter=f).mean()) for f in a["filter"].values},
+           "ratio": {}}
     eps_exact = a["porosity"].isel(filter=0).values.ravel()
     fluct = a["velocity_fluctuation_sq"].values.ravel()
     eps_bins = np.quantile(eps_exact, np.linspace(0, 1, 6))
     fl_bins = np.quantile(fluct, np.linspace(0, 1, 6))
+    eq_args = {k: float(a.attrs[k]) for k in ("superficial_velocity", "diameter", "buoyant_weight")} if "buoyant_weight" in a.attrs else None
     for c in a["closure"].values:
         for f in a["filter"].values:
             dem = a["F_dem"].sel(closure=c, filter=f, xyz="z")
             key = f"{c}/{f}"
-            ratio_each = (dem / fz).values.ravel()
-            demv, dnsv = dem.values.ravel(), fz.values.ravel()
+            ratio_each = (dem / fz_eq1).values.ravel()
+            demv, dnsv = dem.values.ravel(), fz_eq1.values.ravel()
 
             def binned(x, edges):
                 k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
@@ -292,8 +364,21 @@ def summarize(a: xr.Dataset) -> dict:
                          "ratio": float(demv[k == j].mean() / dnsv[k == j].mean()) if np.any(k == j) else None}
                         for j in range(len(edges) - 1)]
 
+            eq1 = float(dem.mean()) / mean_eq1
+            drag = float(a["F_dem_drag"].sel(closure=c, filter=f, xyz="z").mean()) / mean_dns_drag
+            model_a = float(a["F_dem_model_a"].sel(closure=c, filter=f, xyz="z").mean()) / mean_dns
+            eps_mean = float(a["porosity"].sel(filter=f).mean())
+            eq = math.nan
+            if eq_args is not None:
+                eq = equilibrium_ratio(str(c), eps_mean, eq_args["superficial_velocity"], eq_args["diameter"],
+                                       float(a.attrs["gas_density"]), float(a.attrs["gas_viscosity"]), eq_args["buoyant_weight"])
             res["ratio"][key] = {
-                "mean_ratio": float(dem.mean()) / mean_dns,
+                "mean_ratio": eq1,
+                "eq1_total": eq1,
+                "drag": drag,
+                "model_a": model_a,
+                "mean_porosity": eps_mean,
+                "equilibrium_prediction": _none_if_nan(eq),
                 "per_particle_quartiles": [float(q) for q in np.quantile(ratio_each, [0.25, 0.5, 0.75])],
                 "by_porosity": binned(eps_exact, eps_bins),
                 "by_velocity_fluctuation": binned(fluct, fl_bins),
@@ -350,19 +435,19 @@ def plot_analysis(a: xr.Dataset, run_path, out_dir, t_start=None) -> list:
         fig.savefig(p, dpi=120)
         plt.close(fig)
         paths.append(p)
-    fz = a["F_dns"].sel(xyz="z").values.ravel()
+    fz = a["F_dns"].sel(xyz="z").values.ravel() - float(a.attrs.get("hydrostatic_buoyancy", 0.0))
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     for c in a["closure"].values:
         dem = a["F_dem"].sel(closure=c, filter=a["filter"].values[0], xyz="z").values.ravel()
         axes[0].scatter(1e6 * fz, 1e6 * dem, s=2, alpha=0.4, label=c)
         r = dem / fz
-        axes[1].hist(np.clip(r, -1, 3), bins=80, histtype="step", label=c)
+        axes[1].hist(np.clip(r, -1, 3), bins=80, range=(-1, 3), histtype="step", label=c)
     lim = [1e6 * min(fz.min(), 0), 1e6 * fz.max()]
     axes[0].plot(lim, lim, "k--", lw=0.8)
-    axes[0].set_xlabel("F_DNS,z (uN)")
-    axes[0].set_ylabel("F_DEM,z (uN)")
+    axes[0].set_xlabel("F_DNS,z less hydrostatic buoyancy (uN)")
+    axes[0].set_ylabel("F_DEM,z = F_d,z / eps (Eq. 1, uN)")
     axes[0].legend(markerscale=4, fontsize=7)
-    axes[1].set_xlabel("F_DEM,z / F_DNS,z (per particle)")
+    axes[1].set_xlabel("Eq. 1 ratio F_DEM,z / F_DNS,z (per particle)")
     axes[1].legend(fontsize=7)
     fig.tight_layout()
     p = out_dir / f"{stem}_dem_vs_dns.png"

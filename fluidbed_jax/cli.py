@@ -173,9 +173,15 @@ def _cmd_analyze(args) -> int:
               f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (spectral), "
               f"{_num(b['bed_height_period_crossings_s'], '.3g', ' s')} over {b['bed_height_cycles']} cycles (mean crossings), "
               f"rms {1e3 * b['bed_height_rms']:.2f} mm")
+        eps = ", ".join(f"{k} {v:.3f}" for k, v in summary["mean_porosity"].items())
+        print(f"  particle-averaged local porosity: {eps}; <pressure force>/weight {_num(summary['pressure_force_over_weight'], '.3f')}, "
+              f"<F_DNS,z>/weight {_num(summary['F_dns_over_weight'], '.3f')}")
+        print(f"  {'closure/filter':>24}  eq1_total (paper)   drag  model_a  homogeneous-equilibrium prediction")
         for key, r in summary["ratio"].items():
             q = r["per_particle_quartiles"]
-            print(f"  {key:>24}: <F_DEM,z>/<F_DNS,z> = {r['mean_ratio']:.3f}  (per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")
+            print(f"  {key:>24}: {r['eq1_total']:8.3f}          {r['drag']:6.3f}  {r['model_a']:6.3f}  "
+                  f"{_num(r['equilibrium_prediction'], '.3f')} at <eps> = {r['mean_porosity']:.3f}"
+                  f"   (eq1 per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")
         print(f"  wrote {out} and {', '.join(summary['figures'])}")
     return 0
 

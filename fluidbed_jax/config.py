@@ -82,6 +82,8 @@ class ParticlesSection:
     region: tuple[float, float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     lattice_spacing: float = 1.15
     expand: float = 1.0
+    packing_restitution: float = 0.5
+    packing_friction: float = 0.1
     top_sieve: bool = False
     seed: int = 0
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -349,6 +351,10 @@ def _check_particles(cfg: Config) -> None:
         raise ConfigError(f"ib.iterations = {ib.iterations}: must be in [1, 20]")
     if ib.markers < 0:
         raise ConfigError(f"ib.markers = {ib.markers}: must be >= 0 (0 = automatic)")
+    if not 0.0 < pt.packing_restitution <= 1.0:
+        raise ConfigError(f"particles.packing_restitution = {pt.packing_restitution}: must be in (0, 1]")
+    if pt.packing_friction < 0:
+        raise ConfigError(f"particles.packing_friction = {pt.packing_friction}: must be >= 0")
     if not 0.0 < pt.restitution <= 1.0:
         raise ConfigError(f"particles.restitution = {pt.restitution}: must be in (0, 1]")
     if pt.friction < 0:

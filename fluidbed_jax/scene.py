@@ -22,6 +22,8 @@ One sphere, or ``collisions.search = "none"``, compiles no neighbour search.
 
 from __future__ import annotations
 
+import json
+
 import dataclasses
 from pathlib import Path
 
@@ -175,15 +177,33 @@ def packing_path(cfg: Config) -> Path:
     return out.with_name(out.stem + "_packing.npy")
 
 
+def packing_protocol(cfg: Config) -> dict:
+    """What determines a settled packing: the cache is reused only when all of it matches."""
+    pt = cfg.particles
+    return {"count": pt.count, "diameter": pt.diameter, "density": pt.density, "seed": pt.seed,
+            "box": [float(x) for x in cfg.domain.size], "faces": [list(f) for f in faces_from_bc(cfg.bc)],
+            "restitution": pt.packing_restitution, "friction": pt.packing_friction, "dtype": "float64"}
+
+
 def packed_positions(cfg: Config) -> np.ndarray:
-    """A packed bed settled under gravity in the config's box (granular only), cached in a .npy file."""
+    """A packed bed settled under gravity in the config's box (granular only, always in float64, with
+    ``particles.packing_restitution`` and ``packing_friction``), cached in a .npy file with its
+    protocol beside it (``.json``); a cache made by another protocol is settled anew and replaced."""
     from .particles import settle_packing
 
     path = packing_path(cfg)
+    meta_path = path.with_suffix(".json")
     pt = cfg.particles
+    protocol = packing_protocol(cfg)
     if path.is_file():
         x = np.load(path)
-        if x.shape == (pt.count, 3):
+        try:
+            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else None
+        except (OSError, ValueError):
+            meta = None
+        # a cache without its protocol file was written by the default protocol (friction 0.1, e 0.5)
+        legacy = meta is None and pt.packing_friction == 0.1 and pt.packing_restitution == 0.5
+        if x.shape == (pt.count, 3) and (legacy or meta == protocol):
             return x
     faces = faces_from_bc(cfg.bc)
     faces = tuple((("wall", "wall") if f[1] == "open" else f) for f in faces)  # a lid for settling
@@ -192,11 +212,12 @@ def packed_positions(cfg: Config) -> np.ndarray:
     box = list(cfg.domain.size)
     for _ in range(6):
         try:
-            dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
             # at rest: every sphere slower than 2 % of sqrt(g d) (kinetic energy < 2e-4 m g d)
             rest = 0.02 * (9.81 * pt.diameter) ** 0.5
-            x = settle_packing(pt.count, pt.diameter / 2, tuple(box), faces=faces, density=pt.density, seed=pt.seed,
-                               dtype=dtype, rest_speed=rest, max_time=3.0)
+            with jax.enable_x64(True):  # the same packing whatever the run's precision
+                x = settle_packing(pt.count, pt.diameter / 2, tuple(box), faces=faces, density=pt.density, seed=pt.seed,
+                                   dtype=jnp.float64, rest_speed=rest, max_time=3.0,
+                                   restitution=pt.packing_restitution, friction=pt.packing_friction)
             break
         except ValueError as exc:
             if "too small" not in str(exc):
@@ -209,6 +230,7 @@ def packed_positions(cfg: Config) -> np.ndarray:
         raise ConfigError(f"particles.init = 'packed': the settled bed is {top:.4g} m high, above the spheres' box height {cfg.particle_box()[2]:g} m")
     path.parent.mkdir(parents=True, exist_ok=True)
     np.save(path, x)
+    meta_path.write_text(json.dumps(protocol))
     return x
 
 

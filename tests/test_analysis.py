@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import fluidbed_jax as fb
-from fluidbed_jax.analysis import analyze, analyze_snapshot, bed_statistics, coarse_shape, crossing_period, dominant_period, plot_analysis
-from fluidbed_jax.closures.drag import drag_force
+from fluidbed_jax.analysis import (analyze, analyze_snapshot, bed_statistics, coarse_shape, crossing_period, dominant_period, plot_analysis,
+                                   snapshot_dataset, summarize)
+from fluidbed_jax.closures.drag import drag_force, get_closure
 from fluidbed_jax.grid import Grid
 from fluidbed_jax.xdmf import write_xdmf
 
@@ -23,11 +24,16 @@ BED = {
 }
 
 
-def test_coarse_cells_divide_the_grid():
-    g = Grid((48, 18, 273), (7.385e-3, 2.769e-3, 0.042), (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow")))
-    assert coarse_shape(g, 3e-3) == (3, 1, 13)
-    g = Grid((148, 56, 420), (0.0148, 0.0056, 0.042), g.bc)
-    assert coarse_shape(g, 3e-3) == (4, 2, 14)
+def test_coarse_cells_closest_to_the_target_size():
+    """Per axis the count whose cell is closest to 3 mm in ratio, whether or not it divides the fine
+    count: the paper's box gets 5 x 2 x 14 cells (2.96 x 2.8 x 3.0 mm) on both its grids."""
+    bc = (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow"))
+    g = Grid((48, 18, 273), (7.385e-3, 2.769e-3, 0.042), bc)
+    assert coarse_shape(g, 3e-3) == (3, 1, 14)  # 3 cells (2.46 mm, 3/2.46 = 1.219) beat 2 (3.69 mm, 1.231)
+    for cells in ((148, 56, 420), (96, 36, 272)):
+        h = 0.0148 / cells[0] if cells[0] == 148 else 1e-3 / 6.5
+        g = Grid(cells, tuple(n * h for n in cells), bc)
+        assert coarse_shape(g, 3e-3) == (5, 2, 14)
 
 
 def test_snapshot_with_known_answer():
@@ -73,7 +79,62 @@ def test_snapshot_with_known_answer():
     np.testing.assert_allclose(eps, expected, rtol=1e-12)
     fd = np.asarray(drag_force("beetstra", jnp.asarray(eps), jnp.tile(jnp.array([0.0, 0.0, U]), (3, 1)), 1e-3, 1.2, 1.8e-5))
     np.testing.assert_allclose(out["F_dem_drag"][:, 0, 0], fd, rtol=1e-10)
-    np.testing.assert_allclose(out["F_dem"][:, 0, 0], fd + out["pressure_force"], rtol=1e-10)
+    np.testing.assert_allclose(out["F_dem"][:, 0, 0], fd / eps[:, None], rtol=1e-10)
+    np.testing.assert_allclose(out["F_dem_model_a"][:, 0, 0], fd + out["pressure_force"], rtol=1e-10)
+
+
+def test_three_ratios_in_homogeneous_equilibrium():
+    """A homogeneous bed in equilibrium, built as fields: a simple cubic lattice at solid fraction
+    0.437 (the paper's bed, porosity 0.563) in a box periodic in x and y with walls in z, coarse
+    cells of 3 x 3 x 3 lattice cells (every particle sees the same porosity), particles at rest,
+    the interstitial gas velocity U0 / eps everywhere, the dynamic pressure falling linearly by
+    (1 - eps) W / V_p per metre (each coarse cell is symmetric about its mid-plane, so its
+    fluid-weighted pressure is exactly linear) and every DNS force the buoyant weight W. Then the
+    closure's drag ratio r = F_A(eps, Re_0) / F_needed(eps) is, in closed form: eq1_total = drag =
+    equilibrium_prediction = r, model_a = (r eps W + (1 - eps) W + B) / (W + B) with B the
+    hydrostatic buoyancy, the pressure force over the weight 1 - eps + B / W; and Beetstra's r at
+    this state is 0.65-0.67 (22.2-22.7 against the 34.1 the weight needs)."""
+    d, rho, mu, rho_p, U0, g0 = 1e-3, 1.2, 1.8e-5, 1000.0, 0.5, 9.81
+    vp = math.pi * d**3 / 6
+    a = (vp / 0.437) ** (1 / 3)  # lattice spacing: solid fraction 0.437
+    L = 6 * a
+    cfg = fb.load_config({
+        "run": {"name": "eq", "steps": 10, "dt": 1e-6, "chunk": 10, "precision": "float64"},
+        "domain": {"size": [L, L, L], "cells": [36, 36, 36]},
+        "boundary": {"x_lo": "periodic", "x_hi": "periodic", "y_lo": "periodic", "y_hi": "periodic",
+                     "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": U0},
+        "fluid": {"density": rho, "viscosity": mu},
+        "particles": {"count": 216, "diameter": d, "density": rho_p, "motion": "fixed"},
+    })  # fmt: skip
+    g = Grid(tuple(cfg.domain.cells), tuple(cfg.domain.size), cfg.bc)
+    c = (np.arange(6) + 0.5) * a
+    pos = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+    eps = 1 - 0.437
+    W = (rho_p - rho) * vp * g0
+    B = rho * vp * g0
+    G = (1 - eps) * W / vp  # -dp/dz of the dynamic pressure
+    vel = tuple(np.full(g.component_shape(k), U0 / eps if k == 2 else 0.0) for k in range(3))
+    z = g.centres(2)
+    p = np.broadcast_to(-G * z, g.shape).copy()
+    force = np.tile([0.0, 0.0, W], (len(pos), 1))  # the DNS force (IB + inner fluid), hydrostatic part excluded
+    rec = analyze_snapshot(vel, p, pos, np.zeros_like(pos), force, cfg, cell_diameters=3 * a / d,
+                           closures=["beetstra", "ergun_wen_yu"], filters=["exact"], solid_method="exact")
+    assert rec["coarse_shape"] == (2, 2, 2)
+    np.testing.assert_allclose(rec["porosity"], eps, rtol=1e-12)
+    np.testing.assert_allclose(rec["pressure_force"][:, 2], (1 - eps) * W + B, rtol=1e-9)
+    ds = snapshot_dataset([rec], [1e-3], ["beetstra", "ergun_wen_yu"], ["exact"], cfg)
+    s = summarize(ds)
+    assert s["pressure_force_over_weight"] == pytest.approx(1 - eps + B / W, rel=1e-9)
+    assert s["mean_porosity"]["exact"] == pytest.approx(eps, rel=1e-12)
+    for name in ("beetstra", "ergun_wen_yu"):
+        f_needed = eps * W / (3 * math.pi * mu * d * U0)
+        r = float(get_closure(name)(eps, rho * d * U0 / mu)) / f_needed
+        res = s["ratio"][f"{name}/exact"]
+        assert res["eq1_total"] == pytest.approx(r, rel=1e-9) and res["mean_ratio"] == res["eq1_total"]
+        assert res["drag"] == pytest.approx(r, rel=1e-9)
+        assert res["equilibrium_prediction"] == pytest.approx(r, rel=1e-12)
+        assert res["model_a"] == pytest.approx((r * eps * W + (1 - eps) * W + B) / (W + B), rel=1e-9)
+    assert 0.65 <= s["ratio"]["beetstra/exact"]["eq1_total"] <= 0.67
 
 
 @pytest.fixture(scope="module")
@@ -90,8 +151,10 @@ def test_analyze_a_bed_run(tiny_run):
     assert ds.sizes["time"] == 2 and ds.sizes["particle"] == 12  # snapshots at steps 10, 20 (step 0 has no force)
     assert set(summary["ratio"]) == {f"{c}/{f}" for c in ("ergun_wen_yu", "beetstra", "tenneti", "tang") for f in ("exact", "gaussian")}
     r = summary["ratio"]["beetstra/exact"]
-    manual = float(ds["F_dem"].sel(closure="beetstra", filter="exact", xyz="z").mean() / ds["F_dns"].sel(xyz="z").mean())
-    assert r["mean_ratio"] == pytest.approx(manual, rel=1e-12)
+    hb = 1.2 * math.pi / 6 * 1e-9 * 9.81  # the hydrostatic buoyancy, which Eq. 1's total force leaves out
+    manual = float(ds["F_dem"].sel(closure="beetstra", filter="exact", xyz="z").mean() / (ds["F_dns"].sel(xyz="z").mean() - hb))
+    assert r["mean_ratio"] == pytest.approx(manual, rel=1e-12) and r["eq1_total"] == r["mean_ratio"]
+    assert {"drag", "model_a", "mean_porosity", "equilibrium_prediction"} <= set(r)
     figs = plot_analysis(ds, res["path"], d)
     assert all(p.stat().st_size > 1000 for p in figs)
     # bed statistics: the means of the stored diagnostics, and the force in units of the buoyant weight

@@ -220,10 +220,30 @@ def test_coarse_pressure_and_gradient_of_a_linear_field():
     np.testing.assert_allclose(np.asarray(gp[..., :2]), 0.0, atol=1e-9)
 
 
-def test_coarse_grid_must_align():
+def test_coarse_cells_that_cut_fine_cells():
+    """Coarse edges off the fine edges (8 -> 3, 6 -> 4, 10 -> 4 cells per axis): the overlap matrix
+    against the fraction of 1200 sub-points of each fine cell that fall in each coarse cell (the
+    edges sit at multiples of 1/3, 1/2 and 1/2 of a fine cell, so the sub-point count is exact); a
+    constant field averages to itself; fluid-weighted sums are conserved."""
     fine = _fine_bed()
-    with pytest.raises(ValueError, match="divisible"):
-        cg.fluid_average(jnp.zeros(fine.shape), jnp.zeros(fine.shape), fine, cg.coarsen(fine, (3, 3, 5)))
+    coarse = cg.coarsen(fine, (3, 4, 4))
+    sub = (np.arange(1200) + 0.5) / 1200
+    for a in range(3):
+        n, m = fine.shape[a], coarse.shape[a]
+        x = (np.arange(n)[:, None] + sub[None, :]) / n  # sub-points in units of the domain length
+        ref = np.stack([np.mean((x >= C / m) & (x < (C + 1) / m), axis=1) for C in range(m)])
+        np.testing.assert_allclose(cg.overlap_matrix(fine, coarse, a), ref, atol=1e-12)
+    rng = np.random.default_rng(5)
+    alpha = rng.uniform(0, 0.9, fine.shape)
+    avg = np.asarray(cg.fluid_average(jnp.full(fine.shape, 2.5), jnp.asarray(alpha), fine, coarse))
+    np.testing.assert_allclose(avg, 2.5, rtol=1e-13)
+    f = rng.standard_normal(fine.shape)
+    num = np.asarray(cg.fluid_average(jnp.asarray(f), jnp.asarray(alpha), fine, coarse))
+    den = np.asarray(cg.fluid_average(jnp.ones(fine.shape), jnp.asarray(alpha), fine, coarse))
+    M = [cg.overlap_matrix(fine, coarse, a) for a in range(3)]
+    fluid = np.einsum("ia,jb,kc,abc->ijk", *M, 1 - alpha)
+    np.testing.assert_allclose(np.sum(num * fluid), np.sum((1 - alpha) * f), rtol=1e-12)
+    np.testing.assert_allclose(den, 1.0, rtol=1e-13)
 
 
 def _linear(g: Grid, coef, x=None):

@@ -225,16 +225,50 @@ def coarsen(grid: Grid, shape) -> Grid:
     return Grid(shape, grid.size, grid.bc)
 
 
-def _block_factors(fine: Grid, coarse: Grid):
+def _check_pair(fine: Grid, coarse: Grid):
     if tuple(fine.size) != tuple(coarse.size) or tuple(fine.bc) != tuple(coarse.bc):
         raise ValueError("fine and coarse grids must share size and boundary conditions")
-    f = []
+
+
+def _block_factors(fine: Grid, coarse: Grid):
+    """Fine cells per coarse cell along each axis, or ``None`` for an axis whose coarse cell edges
+    do not fall on fine cell edges (the fine count is not a multiple of the coarse count)."""
+    _check_pair(fine, coarse)
+    return tuple(fine.shape[a] // coarse.shape[a] if fine.shape[a] % coarse.shape[a] == 0 else None for a in range(3))
+
+
+def overlap_matrix(fine: Grid, coarse: Grid, axis: int) -> np.ndarray:
+    """``M[C, f]``: the fraction of fine cell ``f`` that lies in coarse cell ``C`` along ``axis``
+    (the length of the intersection of ``[f h, (f + 1) h]`` and ``[C H, (C + 1) H]`` over ``h``).
+
+    Columns sum to 1, so ``M @ x`` is the sum of a fine quantity over each coarse cell with the
+    fine cells cut by a coarse edge shared in proportion to their length in each; the coarse cells
+    need not align with fine cells. For aligned grids it is the block sum."""
+    _check_pair(fine, coarse)
+    n, m = fine.shape[axis], coarse.shape[axis]
+    # in units of the fine spacing: fine edges 0..n, coarse edges at C n / m
+    fe = np.arange(n + 1, dtype=np.float64)
+    ce = np.arange(m + 1, dtype=np.float64) * (n / m)
+    lo = np.maximum(ce[:-1, None], fe[None, :-1])
+    hi = np.minimum(ce[1:, None], fe[None, 1:])
+    return np.clip(hi - lo, 0.0, None)
+
+
+def _coarse_sum(x, fine: Grid, coarse: Grid):
+    """Sum of a fine cell field ``fine.shape (+ rest)`` over each coarse cell: a reshape-sum along
+    aligned axes, a contraction with :func:`overlap_matrix` along the others."""
+    factors = _block_factors(fine, coarse)
     for a in range(3):
-        n, m = fine.shape[a], coarse.shape[a]
-        if n % m:
-            raise ValueError(f"axis {a}: fine cells {n} not divisible by coarse cells {m}")
-        f.append(n // m)
-    return tuple(f)
+        f = factors[a]
+        if f == 1:
+            continue
+        if f is not None:
+            shp = x.shape
+            x = x.reshape(shp[:a] + (shp[a] // f, f) + shp[a + 1 :]).sum(axis=a + 1)
+        else:
+            M = jnp.asarray(overlap_matrix(fine, coarse, a), x.dtype)
+            x = jnp.moveaxis(jnp.tensordot(M, x, axes=([1], [a])), 0, a)
+    return x
 
 
 def _concrete_max(x, what: str) -> float:
@@ -469,14 +503,6 @@ def face_to_centre(u, c: int, grid: Grid):
     return 0.5 * (lo + hi)
 
 
-def _block_sum(x, factors):
-    nx, ny, nz = x.shape[:3]
-    fx, fy, fz = factors
-    rest = x.shape[3:]
-    y = x.reshape((nx // fx, fx, ny // fy, fy, nz // fz, fz) + rest)
-    return y.sum(axis=(1, 3, 5))
-
-
 @partial(jax.jit, static_argnames=("fine", "coarse"))
 def fluid_average(field, solid_fraction, fine: Grid, coarse: Grid):
     """Average a fine cell-centred field over the fluid part of each coarse cell.
@@ -487,12 +513,11 @@ def fluid_average(field, solid_fraction, fine: Grid, coarse: Grid):
     Returns:
         ``coarse.shape (+ (k,))``. A coarse cell with no fluid at all returns 0.
     """
-    f = _block_factors(fine, coarse)
     field = jnp.asarray(field)
     wgt = 1.0 - jnp.asarray(solid_fraction)
     w = wgt.reshape(wgt.shape + (1,) * (field.ndim - 3))
-    num = _block_sum(w * field, f)
-    den = _block_sum(wgt, f)
+    num = _coarse_sum(w * field, fine, coarse)
+    den = _coarse_sum(wgt, fine, coarse)
     den = den.reshape(den.shape + (1,) * (field.ndim - 3))
     ok = den > 0
     return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
