@@ -85,6 +85,7 @@ class ParticlesSection:
     packing_restitution: float = 0.5
     packing_friction: float = 0.1
     top_sieve: bool = False
+    hold_mean_velocity: bool = False
     seed: int = 0
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
@@ -351,6 +352,8 @@ def _check_particles(cfg: Config) -> None:
         raise ConfigError(f"ib.iterations = {ib.iterations}: must be in [1, 20]")
     if ib.markers < 0:
         raise ConfigError(f"ib.markers = {ib.markers}: must be >= 0 (0 = automatic)")
+    if pt.hold_mean_velocity and not (pt.motion == "free" and cfg.fluid.enabled and all(k == "periodic" for f in cfg.bc for k in f)):
+        raise ConfigError("particles.hold_mean_velocity = true: needs free spheres in fluid in a box periodic on every axis")
     if not 0.0 < pt.packing_restitution <= 1.0:
         raise ConfigError(f"particles.packing_restitution = {pt.packing_restitution}: must be in (0, 1]")
     if pt.packing_friction < 0:

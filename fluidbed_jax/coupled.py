@@ -62,8 +62,17 @@ def init_bed_state(fluid: FluidState, particles: ParticleState) -> BedState:
     return BedState(fluid=fluid, particles=particles, force=z, torque=z, accel=z, alpha=z)
 
 
-def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, viscous="explicit", poisson="dense", mean_flow_axes=()):
-    """``step(state: BedState, params: BedParams) -> BedState``, pure and jit-able."""
+def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, viscous="explicit", poisson="dense", mean_flow_axes=(),
+                  hold_particle_mean=False):
+    """``step(state: BedState, params: BedParams) -> BedState``, pure and jit-able.
+
+    ``hold_particle_mean`` (static; a fully periodic box): one uniform force on every sphere, equal
+    to minus the spheres' mean external force (gas, gravity) less ``m_p <v> / dt``, so that the
+    spheres' mean velocity is zero after every step and the mean gas–solid force balances the
+    weight by construction — the freely evolving suspension with the mean slip held (Tenneti et
+    al. 2010; Tang, Peters & Kuipers 2016), together with the box-mean gas velocity held by
+    ``mean_flow_axes``. Collisions conserve the mean, so it holds through the substeps.
+    """
     h = uniform_spacing(grid)
     predict, correct = make_fluid_stages(grid, dtype, viscous=viscous, poisson=poisson, mean_flow_axes=mean_flow_axes)
     advance = make_advance(pscene)
@@ -89,7 +98,12 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         force = f_ib + m_f * state.accel
         torque = t_ib + i_f * state.alpha
         g = jnp.asarray(pp.gravity, dtype)
-        new = advance(ps, pp, force - m_f * g[None, :], torque, fp.dt)
+        external = force - m_f * g[None, :]
+        if hold_particle_mean:
+            m_p = jnp.asarray(pp.density, dtype) * vp
+            external = (external - jnp.mean(external + m_p * g[None, :], axis=0, keepdims=True)
+                        - m_p * jnp.mean(ps.vel, axis=0, keepdims=True) / fp.dt)
+        new = advance(ps, pp, external, torque, fp.dt)
         if outflow_faces:
             r_out = ib.layout.marker_radius(R, h) + reach
             near = jnp.zeros((n,), bool)

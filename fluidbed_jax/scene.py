@@ -49,6 +49,7 @@ class Scene:
     viscous: str = "explicit"
     poisson: str = "dense"
     mean_flow_axes: tuple = ()
+    hold_particle_mean: bool = False
     fluid: bool = True
     ib: IBScene | None = None
     particles: ParticleScene | None = None
@@ -261,7 +262,8 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
                 substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
             )
     return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson=poisson,
-                 mean_flow_axes=axes, fluid=cfg.fluid.enabled, ib=ib, particles=pscene)
+                 mean_flow_axes=axes, hold_particle_mean=cfg.particles.hold_mean_velocity, fluid=cfg.fluid.enabled,
+                 ib=ib, particles=pscene)
 
 
 class GranularState(eqx.Module):
@@ -286,7 +288,7 @@ def make_step(scene: Scene):
     if scene.kind == "ib":
         return make_ib_step(g, dt, scene.ib, **kw)
     if scene.kind == "bed":
-        return make_bed_step(g, dt, scene.ib, scene.particles, **kw)
+        return make_bed_step(g, dt, scene.ib, scene.particles, hold_particle_mean=scene.hold_particle_mean, **kw)
     advance = make_advance(scene.particles)
 
     def granular(state: GranularState, params: GranularParams) -> GranularState:

@@ -17,6 +17,8 @@ from .sc_array import OPTIONS as _SC_OPTIONS
 from .sc_array import sc_array
 from .settling import OPTIONS as _SETTLING_OPTIONS
 from .settling import settling
+from .suspension import OPTIONS as _SUSPENSION_OPTIONS
+from .suspension import suspension
 from .sphere import OPTIONS as _SPHERE_OPTIONS
 from .sphere import sphere
 from .taylor_green import OPTIONS as _TG_OPTIONS
@@ -27,9 +29,10 @@ CASES = {
     "duct": (duct, _DUCT_OPTIONS),
     "sc-array": (sc_array, _SC_OPTIONS),
     "random-array": (random_array, _RA_OPTIONS),
+    "suspension": (suspension, _SUSPENSION_OPTIONS),
     "sphere": (sphere, _SPHERE_OPTIONS),
     "settling": (settling, _SETTLING_OPTIONS),
     "collision": (collision, _COLLISION_OPTIONS),
 }
 
-__all__ = ["CASES", "collision", "duct", "random_array", "sc_array", "settling", "sphere", "taylor_green"]
+__all__ = ["CASES", "collision", "duct", "random_array", "sc_array", "settling", "sphere", "suspension", "taylor_green"]
