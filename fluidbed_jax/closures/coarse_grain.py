@@ -51,6 +51,7 @@ from ..grid import Grid
 __all__ = [
     "cell_gradient",
     "coarsen",
+    "deposit",
     "face_to_centre",
     "fluid_average",
     "fluid_average_velocity",
@@ -582,50 +583,83 @@ def pressure_and_gradient(p, solid_fraction, fine: Grid, coarse: Grid, mean_grad
 # ----------------------------------------------------------------------------------------------
 
 
-def _axis_stencil(x, grid: Grid, a: int, extrapolate: bool):
+def _axis_stencil(x, grid: Grid, a: int, extrapolate: bool, face: bool = False):
+    """Two neighbouring nodes and the linear weight of the upper one along axis ``a``: nodes at the
+    cell centres ``(i + 1/2) h``, or (``face``) at the cell faces ``i h`` (``n + 1`` of them on a
+    bounded axis, ``n`` on a periodic one). Beyond the outermost node of a bounded axis the weight is
+    clamped (the value there is held) unless ``extrapolate``."""
     h, n = grid.spacing[a], grid.shape[a]
-    s = x / h - 0.5
+    s = x / h - (0.0 if face else 0.5)
     i0 = jnp.floor(s).astype(jnp.int32)
     if grid.periodic(a):
         t = s - i0
         return jnp.mod(i0, n), jnp.mod(i0 + 1, n), t
-    if n == 1:
+    nodes = n + 1 if face else n
+    if nodes == 1:
         z = jnp.zeros_like(i0)
         return z, z, jnp.zeros_like(s)
-    i0 = jnp.clip(i0, 0, n - 2)
+    i0 = jnp.clip(i0, 0, nodes - 2)
     t = s - i0
     if not extrapolate:
         t = jnp.clip(t, 0.0, 1.0)
     return i0, i0 + 1, t
 
 
-@partial(jax.jit, static_argnames=("grid", "method", "extrapolate"))
-def interpolate(field, grid: Grid, positions, *, method: str = "trilinear", extrapolate: bool = False):
-    """Interpolate a cell-centred field (``grid.shape (+ (k,))``) to ``positions`` ``(N, 3)``.
+def _lattice_stencils(positions, grid: Grid, lattice, extrapolate: bool):
+    if lattice != "cells" and lattice not in (0, 1, 2):
+        raise ValueError(f"lattice {lattice!r}; allowed: 'cells' or a velocity component 0, 1, 2 (its faces)")
+    return [_axis_stencil(positions[:, a], grid, a, extrapolate, face=(lattice == a)) for a in range(3)]
 
-    ``method="trilinear"`` (as DEM codes do; Deen et al. 2007) uses the 8 surrounding cell
-    centres, wrapping periodic axes; between a bounded face and the first centre the value is
-    held constant unless ``extrapolate=True`` (then linear fields are reproduced everywhere).
-    ``method="cell"`` returns the value of the cell that contains the particle.
-    Returns ``(N (+ , k))``.
-    """
-    field = jnp.asarray(field)
-    pos = jnp.asarray(positions)
-    if method == "cell":
-        ix, iy, iz = _containing_cell(pos, grid)
-        return field[ix, iy, iz]
-    if method != "trilinear":
-        raise ValueError(f"method {method!r}; allowed: 'trilinear', 'cell'")
-    st = [_axis_stencil(pos[:, a], grid, a, extrapolate) for a in range(3)]
-    extra = field.ndim - 3
-    out = 0.0
+
+def _corners(st):
+    """The 8 ``(weight, (i, j, k))`` corners of the trilinear stencils ``st``."""
     for bx in range(2):
         wx = st[0][2] if bx else 1.0 - st[0][2]
         for by in range(2):
             wy = st[1][2] if by else 1.0 - st[1][2]
             for bz in range(2):
                 wz = st[2][2] if bz else 1.0 - st[2][2]
-                w = wx * wy * wz
-                val = field[st[0][bx], st[1][by], st[2][bz]]
-                out = out + w.reshape(w.shape + (1,) * extra) * val
+                yield wx * wy * wz, (st[0][bx], st[1][by], st[2][bz])
+
+
+@partial(jax.jit, static_argnames=("grid", "method", "extrapolate", "lattice"))
+def interpolate(field, grid: Grid, positions, *, method: str = "trilinear", extrapolate: bool = False, lattice="cells"):
+    """Interpolate a field on the cell centres (``grid.shape (+ (k,))``) or, with ``lattice = c``, on the
+    faces of velocity component ``c`` (``grid.component_shape(c)``) to ``positions`` ``(N, 3)``.
+
+    ``method="trilinear"`` (as DEM codes do; Deen et al. 2007) uses the 8 surrounding nodes, wrapping
+    periodic axes; between a bounded face and the first cell centre the value is held constant
+    unless ``extrapolate=True`` (then linear fields are reproduced everywhere). ``method="cell"``
+    returns the value of the cell that contains the particle (cell centres only). The trilinear
+    weights at a point sum to 1: :func:`deposit` is the exact transpose. Returns ``(N (+ , k))``.
+    """
+    field = jnp.asarray(field)
+    pos = jnp.asarray(positions)
+    if method == "cell":
+        if lattice != "cells":
+            raise ValueError("method 'cell' interpolates cell-centred fields only")
+        ix, iy, iz = _containing_cell(pos, grid)
+        return field[ix, iy, iz]
+    if method != "trilinear":
+        raise ValueError(f"method {method!r}; allowed: 'trilinear', 'cell'")
+    extra = field.ndim - 3
+    out = 0.0
+    for w, idx in _corners(_lattice_stencils(pos, grid, lattice, extrapolate)):
+        out = out + w.reshape(w.shape + (1,) * extra) * field[idx]
+    return out
+
+
+@partial(jax.jit, static_argnames=("grid", "lattice"))
+def deposit(values, grid: Grid, positions, *, lattice="cells"):
+    """Sum ``values`` ``(N (+ , k))`` held at ``positions`` onto the nodes of a lattice with the
+    trilinear weights of :func:`interpolate` (the transpose of interpolation, so the total is
+    conserved and ``sum(deposit(a) * f) == sum(a * interpolate(f))``). Returns
+    ``grid.shape (+ (k,))`` (cells) or ``grid.component_shape(lattice) (+ (k,))`` (faces)."""
+    values = jnp.asarray(values)
+    pos = jnp.asarray(positions)
+    shape = grid.shape if lattice == "cells" else grid.component_shape(lattice)
+    extra = values.shape[1:]
+    out = jnp.zeros(tuple(shape) + extra, values.dtype)
+    for w, idx in _corners(_lattice_stencils(pos, grid, lattice, False)):
+        out = out.at[idx].add(w.reshape(w.shape + (1,) * len(extra)) * values)
     return out

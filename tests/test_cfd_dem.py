@@ -1,0 +1,70 @@
+"""The unresolved CFD-DEM model: volume-averaged continuity to solver round-off, and two-way coupling
+that conserves total momentum (gas + particles + the pressure impulse the particles receive in the
+next step) in a periodic box without gravity."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fluidbed_jax import cfd_dem as cd
+from fluidbed_jax.cases.random_array import random_array_positions
+from fluidbed_jax.fluid.step import FluidParams
+from fluidbed_jax.grid import Grid
+from fluidbed_jax.particles import ParticleParams, init_state, particle_scene
+
+PER = (("periodic", "periodic"),) * 3
+
+
+@pytest.fixture(scope="module")
+def periodic_suspension():
+    """32 spheres (d = 1 mm) moving at random through a random gas flow in a periodic 12 mm box of
+    4^3 gas cells, float64, dt = 1e-4 s (the porosity of a cell changes by up to 7e-4 per step)."""
+    with jax.enable_x64(True):
+        L = 0.012
+        grid = Grid((4, 4, 4), (L, L, L), PER)
+        x, Lb = random_array_positions(32, 0.1, 0, 1e-3)
+        x = x * (L / Lb)
+        rng = np.random.default_rng(0)
+        pscene = particle_scene(32, (L, L, L), PER, 5e-4, x)
+        ps = init_state(pscene, x, 0.3 * rng.standard_normal(x.shape), dtype=jnp.float64)
+        scene = cd.CFDDEMScene(grid, pscene, "beetstra", "float64")
+        st = cd.init_state(ps, scene, 5e-4)
+        vel = tuple(0.2 * jnp.asarray(rng.standard_normal(grid.component_shape(c))) for c in range(3))
+        st = cd.CFDDEMState(gas=cd.GasState(vel=vel, p=st.gas.p, eps=st.gas.eps, time=st.gas.time, step=st.gas.step),
+                            particles=st.particles, force=st.force, drag=st.drag)
+        fp = FluidParams(density=1.2, viscosity=1.8e-5, dt=1e-4, body_force=jnp.zeros(3), inflow_velocity=0.0)
+        params = cd.CFDDEMParams(fluid=fp, particles=ParticleParams(5e-4, 1000.0, gravity=(0.0, 0.0, 0.0)))
+        step = jax.jit(cd.make_cfd_dem_step(scene))
+        states = [st]
+        for _ in range(12):
+            states.append(step(states[-1], params))
+        yield scene, params, states
+
+
+def _total_momentum(st, scene, params):
+    m = 1000.0 * np.pi / 6 * 1e-9
+    _, fpress = cd.particle_gas_force(st.gas, st.particles, params, scene)  # the pending pressure impulse
+    return (np.asarray(cd.gas_momentum(st, scene, params)) + m * np.asarray(jnp.sum(st.particles.vel, axis=0))
+            + float(params.fluid.dt) * np.asarray(jnp.sum(fpress, axis=0)))
+
+
+def test_volume_averaged_continuity_holds_to_round_off(periodic_suspension):
+    scene, params, states = periodic_suspension
+    with jax.enable_x64(True):
+        for old, new in zip(states[:-1], states[1:]):
+            r = np.asarray(cd.continuity_residual(old, new, scene, params))
+            rate = np.max(np.abs(np.asarray(new.gas.eps - old.gas.eps))) / float(params.fluid.dt)
+            assert rate > 1.0  # the particles do move the porosity
+            assert np.max(np.abs(r)) < 1e-11 * max(rate, 1.0)
+
+
+def test_two_way_coupling_conserves_momentum(periodic_suspension):
+    scene, params, states = periodic_suspension
+    with jax.enable_x64(True):
+        p0 = _total_momentum(states[0], scene, params)
+        scale = np.abs(np.asarray(cd.gas_momentum(states[0], scene, params))).max()
+        moved = np.abs(np.asarray(cd.gas_momentum(states[-1], scene, params)) - np.asarray(cd.gas_momentum(states[0], scene, params))).max()
+        assert moved > 1e-3 * scale  # the gas exchanges momentum with the particles
+        for st in states[1:]:
+            np.testing.assert_allclose(_total_momentum(st, scene, params), p0, rtol=0, atol=1e-12 * scale)
