@@ -168,9 +168,9 @@ class SeedBed:
     """Settings and results of Kriebitzsch, van der Hoef & Kuipers (2013), SI units.
 
     Quoted from their section 2.2 unless marked "derived". Collision parameters (normal and
-    tangential restitution, friction) are not given in the text available to us
-    (``shared/seed``, which ends in section 3); they are ``None`` here until taken from the full
-    paper or from Kriebitzsch (2011, PhD thesis, University of Twente).
+    tangential restitution, friction) are not given in the paper's sections 1–3 quoted here; they
+    are ``None`` here until taken from the full paper or from Kriebitzsch (2011, PhD thesis,
+    University of Twente).
     """
 
     citation: str

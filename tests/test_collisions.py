@@ -125,7 +125,7 @@ def test_pair_matches_hard_sphere(name, vel, kw, stick):
     want = (ref[0], ref[1], ra * ref[2], rb * ref[3])
     errs = [float(jnp.linalg.norm(g - w)) / scale for g, w in zip(got, want)]
     assert max(errs) < tol, (name, errs, tol)
-    assert max(errs) < 0.01  # the 1 % target
+    assert max(errs) < 0.01  # 1 % of the speed
     # independent of the reference model: the normal relative velocity is reversed times e (to the
     # same impact-normal lag)
     vn0 = float((va - vb) @ n)

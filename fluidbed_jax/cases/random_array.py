@@ -4,7 +4,7 @@
 ``measured.F`` is the mean drag per sphere normalised by ``3 pi mu d U_s`` in the drag-only convention
 of Beetstra, van der Hoef & Kuipers (2007): ``F = eps F_total / (3 pi mu d U_s)`` (the IB force is the
 total force, drag plus the mean-pressure-gradient part ``V_p (-grad p) = (1 - eps) F_total / ...``;
-for a steady periodic array ``F_d = eps F_total``, REFERENCES.md convention A/B). ``measured.F_total``
+for a steady periodic array ``F_d = eps F_total``, conventions A/B of :mod:`fluidbed_jax.closures.drag`). ``measured.F_total``
 keeps the pressure part. References: Beetstra 2007 (stated accuracy ~10 %), Tenneti et al. 2011 and
 Tang et al. 2015 (:mod:`fluidbed_jax.closures`).
 

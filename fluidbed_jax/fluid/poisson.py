@@ -16,7 +16,7 @@ folded field (:class:`_Axis0Basis`). On all-periodic grids the same eigenvalues 
 ``rfftn`` instead (``method="fft"``); for a long outflow axis z the DCT-IV is applied through a
 half-length complex FFT (``method="dct-fft"``, :class:`_NeumannDirichletFFT`). Which is faster was
 measured with ``benchmarks/fluid_step.py`` (RESULTS.md) and is what ``default_poisson_method`` picks;
-``jax.scipy.fft``'s DCT was slower than the dense matmuls on bounded boxes (``../shared/DESIGN.md``).
+``jax.scipy.fft``'s DCT was slower than the dense matmuls on bounded boxes (RESULTS.md, "What did not help").
 
 1-D operators (``h`` the spacing; rows scaled by ``1/h^2``):
 

@@ -16,7 +16,7 @@ uniform translation; for freely moving spheres :mod:`fluidbed_jax.particles` add
 rigid-body estimate ``rho_f V_p dv_p/dt`` (valid for ``rho_p / rho_f`` above about 1.2, Uhlmann 2005;
 the beds here have ``rho_p / rho_f ~ 800``). A periodic box driven at a fixed superficial velocity
 puts the mean pressure gradient inside the spheres too, so ``F_p`` here is the total force (drag plus
-the ``-V_p grad p`` part, convention B of REFERENCES.md).
+the ``-V_p grad p`` part, convention B of :mod:`fluidbed_jax.closures.drag`).
 """
 
 from __future__ import annotations
