@@ -73,12 +73,16 @@ POROSITY_FLOOR = 0.2  # eps is clipped below this (a deposit that overfills a no
 
 @dataclasses.dataclass(frozen=True)
 class CFDDEMScene:
-    """Static choices: the coarse gas grid, the particle scene, the closure and the precision."""
+    """Static choices: the coarse gas grid, the particle scene, the closure and the precision;
+    ``fixed``: the particles never move (a fixed bed); ``two_way = False``: the gas is held as it is
+    (one-way coupling: the particles feel the gas, the gas does not feel them)."""
 
     grid: Grid
     particles: ParticleScene
     closure: str = "beetstra"
     precision: str = "float32"
+    fixed: bool = False
+    two_way: bool = True
 
     def __post_init__(self):
         get_closure(self.closure)
@@ -304,13 +308,16 @@ def make_cfd_dem_step(scene: CFDDEMScene):
         drag, fpress = particle_gas_force(gas, ps, params, scene)
         force = drag + fpress
         # 2. particles to x^{n+1} (gravity inside the resolver; buoyancy of the hydrostatic part here)
-        new_ps = advance(ps, pp, force - rho * vp * g[None, :], jnp.zeros_like(force), dt)
-        _, eps_f0 = porosities(ps.pos, R, grid, dtype)
+        new_ps = ps if scene.fixed else advance(ps, pp, force - rho * vp * g[None, :], jnp.zeros_like(force), dt)
+        t1 = gas.time + dt
         eps_c1, eps_f1 = porosities(new_ps.pos, R, grid, dtype)
+        if not scene.two_way:  # the gas velocity and pressure held; the porosity follows the particles
+            held = GasState(vel=gas.vel, p=gas.p, eps=eps_c1, time=t1, step=gas.step + 1)
+            return CFDDEMState(gas=held, particles=new_ps, force=force, drag=drag)
+        _, eps_f0 = porosities(ps.pos, R, grid, dtype)
         # 3. predictor: momentum density eps rho u, with the drag sink deposited on each face lattice
         conv = convection_term(gas.vel, eps_f0, grid)
         visc = viscous_term(gas.vel, eps_f0, grid)
-        t1 = gas.time + dt
         u_in = fp.inflow_at(t1)
         star = []
         for c in range(3):

@@ -68,3 +68,33 @@ def test_two_way_coupling_conserves_momentum(periodic_suspension):
         assert moved > 1e-3 * scale  # the gas exchanges momentum with the particles
         for st in states[1:]:
             np.testing.assert_allclose(_total_momentum(st, scene, params), p0, rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("porosity", [0.45, 0.5])
+def test_packed_bed_pressure_gradient_is_ergun(porosity):
+    """A fixed homogeneous bed (FCC lattice, gas cells of 2 unit cells) at two superficial velocities
+    below minimum fluidization: with the Ergun closure the steady model-A momentum balance is Ergun's
+    equation, so the pressure gradient over the bed's inner cells equals it to round-off (a wrong
+    deposit, interpolation, drag sign or porosity weighting shows at O(1))."""
+    from fluidbed_jax.cases.cfd_dem_cases import ergun_gradient, packed_bed
+
+    for u0 in (0.1, 0.2):
+        r = packed_bed(u0=u0, porosity=porosity, closure="ergun_wen_yu", steps=150)
+        assert r["measured"]["porosity"] == pytest.approx(porosity, rel=1e-12)
+        assert r["measured"]["pressure_gradient"] == pytest.approx(ergun_gradient(porosity, u0), rel=1e-10)
+
+
+def test_single_particle_settles_at_its_closure_terminal_velocity():
+    """One sphere settling with one-way coupling against Newton's law with the closure's drag
+    (diffrax, rtol 1e-10): the velocity after 0.2 s (Re ~ 112) agrees to first order in dt (the error
+    halves with dt, 1.7e-5 -> 8.6e-6 -> 4.6e-6 of the speed at dt = 2e-5, 1e-5, 5e-6 s), and the whole
+    trajectory within 5e-5 of the final speed."""
+    from fluidbed_jax.cases.cfd_dem_cases import settling_cfddem
+
+    errs = []
+    for dt in (2e-5, 1e-5):
+        r = settling_cfddem(closure="beetstra", time=0.2, dt=dt)
+        assert r["error"]["max_deviation_over_final"] < 5e-5
+        errs.append(abs(r["error"]["final_relative"]))
+    assert 1.6 < errs[0] / errs[1] < 2.4
+    assert r["measured"]["re_final"] == pytest.approx(112.1, rel=1e-3)

@@ -1,0 +1,213 @@
+"""Validation cases of the unresolved CFD-DEM model (:mod:`fluidbed_jax.cfd_dem`).
+
+``packed-bed``: a fixed bed of spheres on a face-centred cubic lattice (unit cell ``a``, solid fraction
+``4 V_p / a^3``) filling the middle of a box periodic in x and y, gas entering at the bottom at the
+superficial velocity ``U0`` and leaving at the top; gas cells of ``2 a`` (about 3 d), so every cell
+inside the bed holds the same 32 spheres and the bed's porosity is uniform there. In steady state the
+gas momentum balance in a homogeneous bed is ``-dp/dz = n_p F_d / eps`` (model A), which with the
+Ergun closure is Ergun's equation ``150 mu U0 phi^2 / (eps^3 d^2) + 1.75 rho U0^2 phi / (eps^3 d)``: the
+reference. ``measured.pressure_gradient`` is the least-squares slope of the cell pressure over the
+inner cells of the bed (two cells away from its ends: a particle within a cell of an end sees the
+end through the interpolated porosity), ``measured.porosity`` their mean porosity.
+``reference.closure`` is the chosen closure's own homogeneous prediction
+``18 mu phi F_A(eps, Re) U0 / (eps d^2)``, ``Re = rho d U0 / mu``.
+
+``settling-cfddem``: one sphere falling from rest through still gas with one-way coupling (the gas is
+held), in a periodic box of 4^3 gas cells of 3 d, the sphere's x and y at a cell centre. The
+porosity it sees is its own trilinear deposit interpolated back,
+``eps(z) = 1 - (V_p / V_c) ((1 - t)^2 + t^2)`` with ``t`` the fractional cell position along z
+(closed form). Reference: Newton's law ``m dv/dt = -K(eps(z), Re) v - (m - m_f) g`` with the
+closure's drag, integrated by diffrax (Tsit5, relative tolerance 1e-10). The model integrates the
+particle with the external force held over each step (first order), so the trajectories agree to
+``O(dt / tau)``.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..closures.drag import CLOSURES, get_closure
+from ..fluid.step import FluidParams
+from ..grid import Grid
+from ..particles import ParticleParams, init_state, particle_scene
+from ._common import require_precision, result
+
+D, RHO_P, RHO_F, MU, G = 1e-3, 1000.0, 1.2, 1.8e-5, 9.81
+
+PACKED_OPTIONS = [
+    ("u0", float, 0.15, "superficial gas velocity (m/s), below minimum fluidization (~0.26 m/s)"),
+    ("porosity", float, 0.45, "bed porosity (0.26 < eps < 0.9): the FCC lattice's"),
+    ("closure", str, "ergun_wen_yu", f"drag closure: {', '.join(CLOSURES)}"),
+    ("steps", int, 600, "time steps of 1e-5 s (the gas is steady after a few hundred)"),
+    ("precision", str, "float64", "float32 or float64"),
+]
+
+SETTLING_OPTIONS = [
+    ("closure", str, "beetstra", f"drag closure: {', '.join(CLOSURES)}"),
+    ("time", float, 0.5, "simulated time (s)"),
+    ("dt", float, 1e-5, "time step (s)"),
+    ("precision", str, "float64", "float32 or float64"),
+]
+
+
+def _check_closure(closure):
+    if closure not in CLOSURES:
+        raise ValueError(f"--closure {closure!r}: must be one of {', '.join(CLOSURES)}")
+
+
+def _params(dtype, dt, u0=0.0):
+    fp = FluidParams(density=jnp.asarray(RHO_F, dtype), viscosity=jnp.asarray(MU, dtype), dt=jnp.asarray(dt, dtype),
+                     body_force=jnp.zeros(3, dtype), inflow_velocity=jnp.asarray(u0, dtype))
+    return fp, ParticleParams(jnp.asarray(D / 2, dtype), jnp.asarray(RHO_P, dtype), gravity=jnp.asarray([0.0, 0.0, -G], dtype))
+
+
+def ergun_gradient(eps, u0):
+    phi = 1.0 - eps
+    return 150.0 * MU * u0 * phi**2 / (eps**3 * D**2) + 1.75 * RHO_F * u0**2 * phi / (eps**3 * D)
+
+
+def packed_bed(u0=0.15, porosity=0.45, closure="ergun_wen_yu", steps=600, precision="float64"):
+    from .. import cfd_dem as cd
+
+    _check_closure(closure)
+    require_precision(precision)
+    if not 0.0 < u0 <= 5.0:
+        raise ValueError(f"--u0 {u0}: must be in (0, 5] m/s")
+    if not 0.26 < porosity < 0.9:
+        raise ValueError(f"--porosity {porosity}: must be in (0.26, 0.9) (an FCC lattice of touching spheres has 0.26)")
+    if steps < 50:
+        raise ValueError(f"--steps {steps}: at least 50")
+    dtype = jnp.float64 if precision == "float64" else jnp.float32
+    phi = 1.0 - porosity
+    vp = math.pi * D**3 / 6.0
+    a = (4.0 * vp / phi) ** (1.0 / 3.0)  # FCC unit cell
+    h = 2.0 * a  # gas cell: 2 x 2 x 2 unit cells, 32 spheres
+    nxy, nz, bed = 3, 14, (3, 11)  # the bed fills gas cells 3..10 along z
+    size = (nxy * h, nxy * h, nz * h)
+    grid = Grid((nxy, nxy, nz), size, (("periodic", "periodic"), ("periodic", "periodic"), ("inflow", "outflow")))
+    base = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]) + 0.25
+    cells = np.stack(np.meshgrid(np.arange(2 * nxy), np.arange(2 * nxy), np.arange(2 * bed[0], 2 * bed[1]), indexing="ij"), -1).reshape(-1, 3)
+    x = ((cells[:, None, :] + base[None]).reshape(-1, 3)) * a
+    n = len(x)
+    faces = (("periodic", "periodic"), ("periodic", "periodic"), ("wall", "open"))
+    pscene = particle_scene(n, size, faces, D / 2, x, search="none")
+    scene = cd.CFDDEMScene(grid, pscene, closure, precision, fixed=True)
+    fp, pp = _params(dtype, 1e-5, u0)
+    params = cd.CFDDEMParams(fluid=fp, particles=pp)
+    state = cd.init_state(init_state(pscene, x, dtype=dtype), scene, D / 2)
+    step = jax.jit(cd.make_cfd_dem_step(scene))
+    chunk = jax.jit(lambda s, p: jax.lax.fori_loop(0, 50, lambda i, t: step(t, p), s))
+    t0 = _time.perf_counter()
+    state = step(state, params)
+    compile_s = _time.perf_counter() - t0
+    t0 = _time.perf_counter()
+    done, history = 1, []
+    while done < steps:
+        state = chunk(state, params)
+        done += 50
+        history.append(np.asarray(state.gas.p))
+    wall = _time.perf_counter() - t0
+    zc = (np.arange(nz) + 0.5) * h
+    # the porosity interpolated to a particle within one cell of the bed's ends feels the ends: the
+    # inner cells, two away from them, see a homogeneous bed
+    inner = slice(bed[0] + 2, bed[1] - 2)
+    p_mean = np.asarray(state.gas.p).mean(axis=(0, 1))
+    grad = -np.polyfit(zc[inner], p_mean[inner], 1)[0]
+    change = abs(np.mean(history[-1] - history[-2], axis=(0, 1))[inner]).max() / max(abs(p_mean[inner]).max(), 1e-300)
+    eps_bed = float(np.asarray(state.gas.eps)[:, :, inner].mean())
+    re = RHO_F * D * u0 / MU
+    fa = float(get_closure(closure)(eps_bed, re))
+    own = 18.0 * MU * (1.0 - eps_bed) * fa * u0 / (eps_bed * D**2)
+    ref = {"ergun": ergun_gradient(eps_bed, u0), "closure": own}
+    return result(
+        "packed-bed",
+        {"u0": u0, "porosity": porosity, "closure": closure, "steps": done, "precision": precision, "spheres": n,
+         "gas_cells": list(grid.shape), "gas_cell_over_d": h / D, "compile_s": compile_s},
+        {"pressure_gradient": float(grad), "porosity": eps_bed, "relative_change_last_chunk": float(change)},
+        ref,
+        {"relative_to_ergun": float(grad) / ref["ergun"] - 1.0, "relative_to_closure": float(grad) / own - 1.0},
+        wall,
+    )
+
+
+def _reference_settling(closure, times, h, vol_ratio):
+    """diffrax solution of the sphere's Newton's law with the model's porosity ``eps(z)`` (closed form)."""
+    import diffrax
+
+    f = get_closure(closure)
+    m = RHO_P * math.pi * D**3 / 6.0
+    m_f = RHO_F * math.pi * D**3 / 6.0
+
+    def rhs(t, y, args):
+        z, v = y[0], y[1]
+        s = z / h - 0.5
+        frac = s - jnp.floor(s)
+        eps = 1.0 - vol_ratio * ((1.0 - frac) ** 2 + frac**2)
+        re = RHO_F * D * eps * jnp.abs(v) / MU
+        K = 3.0 * math.pi * MU * D * eps * f(eps, re)
+        return jnp.stack([v, (-K * v - (m - m_f) * G) / m])
+
+    with jax.enable_x64(True):
+        sol = diffrax.diffeqsolve(
+            diffrax.ODETerm(rhs), diffrax.Tsit5(), 0.0, float(times[-1]), 1e-5, jnp.array([0.0, 0.0]),
+            saveat=diffrax.SaveAt(ts=jnp.asarray(times)), stepsize_controller=diffrax.PIDController(rtol=1e-10, atol=1e-12),
+            max_steps=1_000_000,
+        )
+        return np.asarray(sol.ys[:, 1])
+
+
+def settling_cfddem(closure="beetstra", time=0.5, dt=1e-5, precision="float64"):
+    from .. import cfd_dem as cd
+
+    _check_closure(closure)
+    require_precision(precision)
+    if not (time > 0 and dt > 0 and 100 <= time / dt <= 2_000_000):
+        raise ValueError(f"--time {time} --dt {dt}: need 100 to 2e6 steps")
+    dtype = jnp.float64 if precision == "float64" else jnp.float32
+    h = 3.0 * D
+    L = 4 * h
+    per = (("periodic", "periodic"),) * 3
+    grid = Grid((4, 4, 4), (L, L, L), per)
+    x = np.array([[1.5 * h, 1.5 * h, 2.3 * h]])
+    pscene = particle_scene(1, (L, L, L), per, D / 2, x)
+    scene = cd.CFDDEMScene(grid, pscene, closure, precision, two_way=False)
+    fp, pp = _params(dtype, dt)
+    params = cd.CFDDEMParams(fluid=fp, particles=pp)
+    state = cd.init_state(init_state(pscene, x, dtype=dtype), scene, D / 2)
+    step = cd.make_cfd_dem_step(scene)
+    steps = int(round(time / dt))
+    n_out = 50
+    per_out = max(1, steps // n_out)
+
+    @jax.jit
+    def chunk(s, p):
+        s = jax.lax.fori_loop(0, per_out, lambda i, t: step(t, p), s)
+        return s, s.particles.vel[0, 2]
+
+    t0 = _time.perf_counter()
+    chunk.lower(state, params).compile()
+    compile_s = _time.perf_counter() - t0
+    t0 = _time.perf_counter()
+    vz, ts = [], []
+    for k in range(n_out):
+        state, v = chunk(state, params)
+        vz.append(float(v))
+        ts.append((k + 1) * per_out * dt)
+    wall = _time.perf_counter() - t0
+    ref = _reference_settling(closure, np.array(ts), h, (math.pi * D**3 / 6.0) / grid.cell_volume)
+    vz = np.array(vz)
+    dev = float(np.max(np.abs(vz - ref)) / abs(ref[-1]))
+    return result(
+        "settling-cfddem",
+        {"closure": closure, "time": ts[-1], "dt": dt, "precision": precision, "gas_cell_over_d": h / D, "coupling": "one-way"},
+        {"velocity_final": float(vz[-1]), "re_final": float(RHO_F * D * abs(vz[-1]) / MU)},
+        {"velocity_final": float(ref[-1])},
+        {"max_deviation_over_final": dev, "final_relative": float(vz[-1] / ref[-1] - 1.0)},
+        wall,
+    )
+
