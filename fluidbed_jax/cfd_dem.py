@@ -109,12 +109,14 @@ class GasState(eqx.Module):
 class CFDDEMState(eqx.Module):
     """Gas + particles. ``force``: the gas force on each particle in the last step (drag plus
     pressure, without the hydrostatic buoyancy, N; the DNS's ``BedState.force`` convention);
-    ``drag``: its drag part (N)."""
+    ``drag``: its drag part (N); ``torque``: zero (DEM: no torque from the gas), kept for the run
+    file's particle layout."""
 
     gas: GasState
     particles: ParticleState
     force: jnp.ndarray
     drag: jnp.ndarray
+    torque: jnp.ndarray
 
 
 class CFDDEMParams(eqx.Module):
@@ -288,7 +290,7 @@ def init_gas(pos, radius, scene: CFDDEMScene) -> GasState:
 
 def init_state(particles: ParticleState, scene: CFDDEMScene, radius) -> CFDDEMState:
     z = jnp.zeros_like(particles.pos)
-    return CFDDEMState(gas=init_gas(particles.pos, radius, scene), particles=particles, force=z, drag=z)
+    return CFDDEMState(gas=init_gas(particles.pos, radius, scene), particles=particles, force=z, drag=z, torque=z)
 
 
 def make_cfd_dem_step(scene: CFDDEMScene):
@@ -313,7 +315,7 @@ def make_cfd_dem_step(scene: CFDDEMScene):
         eps_c1, eps_f1 = porosities(new_ps.pos, R, grid, dtype)
         if not scene.two_way:  # the gas velocity and pressure held; the porosity follows the particles
             held = GasState(vel=gas.vel, p=gas.p, eps=eps_c1, time=t1, step=gas.step + 1)
-            return CFDDEMState(gas=held, particles=new_ps, force=force, drag=drag)
+            return CFDDEMState(gas=held, particles=new_ps, force=force, drag=drag, torque=state.torque)
         _, eps_f0 = porosities(ps.pos, R, grid, dtype)
         # 3. predictor: momentum density eps rho u, with the drag sink deposited on each face lattice
         conv = convection_term(gas.vel, eps_f0, grid)
@@ -331,7 +333,7 @@ def make_cfd_dem_step(scene: CFDDEMScene):
         p = jnp.linalg.solve(A, rhs.ravel()).reshape(grid.shape)
         vel = tuple(star[c] - (dt / rho) * ops.gradient(p, c, grid) for c in range(3))
         new_gas = GasState(vel=vel, p=p, eps=eps_c1, time=t1, step=gas.step + 1)
-        return CFDDEMState(gas=new_gas, particles=new_ps, force=force, drag=drag)
+        return CFDDEMState(gas=new_gas, particles=new_ps, force=force, drag=drag, torque=state.torque)
 
     return step
 

@@ -98,7 +98,8 @@ def plan_dict(cfg) -> dict:
     pt = cfg.particles
     plan = {
         "name": cfg.run.name,
-        "scene": ("granular" if not fluid else "fluid") if pt.count == 0 or not fluid else
+        "scene": "cfd-dem (unresolved: volume-averaged gas on the cells, closure drag)" if cfg.is_cfd_dem else
+                 ("granular" if not fluid else "fluid") if pt.count == 0 or not fluid else
                  ("bed (free spheres)" if pt.motion == "free" else f"{pt.motion} spheres"),
         "cells": list(g.shape),
         "n_cells": g.n_cells if fluid else 0,
@@ -110,12 +111,16 @@ def plan_dict(cfg) -> dict:
         "chunks": -(-cfg.run.steps // cfg.run.chunk),
         "precision": cfg.run.precision,
         "viscous": cfg.numerics.viscous,
-        "poisson": poisson,
+        "poisson": "dense direct, variable coefficient" if cfg.is_cfd_dem else poisson,
     }
+    if cfg.is_cfd_dem:
+        plan["gas_cell_over_d"] = [h / pt.diameter for h in g.spacing]
+        plan["closure"] = cfg.cfd_dem.closure
+        plan["drag_scale"] = cfg.cfd_dem.drag_scale
     if pt.count > 0:
         plan["spheres"] = pt.count
         plan["d_over_dx"] = pt.diameter / g.spacing[0]
-        if fluid:
+        if fluid and not cfg.is_cfd_dem:
             nl = cfg.ib.markers or auto_marker_count(pt.diameter / 2, g.spacing[0], cfg.ib.retraction)
             W = KERNELS[cfg.ib.kernel][1]
             M = nl * pt.count
@@ -150,6 +155,8 @@ def _cmd_analyze(args) -> int:
     if args.every < 1 or args.cell_diameters <= 0 or args.t_start < 0:
         return _fail("--every must be >= 1, --cell-diameters > 0 and --t-start >= 0")
     try:
+        if _is_cfd_dem_run(args.run):
+            return _bed_only(args)
         ds, summary = analyze(args.run, t_start=args.t_start, every=args.every, cell_diameters=args.cell_diameters)
     except RunFileError as exc:
         return _fail(str(exc))
@@ -164,15 +171,7 @@ def _cmd_analyze(args) -> int:
     else:
         print(f"a-priori test of {args.run}: {summary['snapshots']} snapshots x {summary['particles']} particles, "
               f"coarse cells {summary['coarse_cells']}")
-        b = summary["bed"]
-        m, sd = b["mean"], b["std"]
-        print(f"  bed, t = {b['t_start']:.3f}..{b['t_end']:.3f} s ({b['samples']} samples): 2<z> = "
-              f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm, 99 % height "
-              f"{1e3 * m['bed_height_99']:.2f} +- {1e3 * sd['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, "
-              f"dp/weight {_num(b['pressure_drop_over_weight'], '.3f')}, <F_z>/weight {_num(b['force_z_over_weight'], '.3f')}, "
-              f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (spectral), "
-              f"{_num(b['bed_height_period_crossings_s'], '.3g', ' s')} over {b['bed_height_cycles']} cycles (mean crossings), "
-              f"rms {1e3 * b['bed_height_rms']:.2f} mm")
+        print(_bed_line(summary["bed"]))
         eps = ", ".join(f"{k} {v:.3f}" for k, v in summary["mean_porosity"].items())
         print(f"  particle-averaged local porosity: {eps}; <pressure force>/weight {_num(summary['pressure_force_over_weight'], '.3f')}, "
               f"<F_DNS,z>/weight {_num(summary['F_dns_over_weight'], '.3f')}")
@@ -183,6 +182,38 @@ def _cmd_analyze(args) -> int:
                   f"{_num(r['equilibrium_prediction'], '.3f')} at <eps> = {r['mean_porosity']:.3f}"
                   f"   (eq1 per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")
         print(f"  wrote {out} and {', '.join(summary['figures'])}")
+    return 0
+
+
+def _is_cfd_dem_run(path) -> bool:
+    from .config import load_config
+    from .io import open_run, run_config
+
+    with open_run(path) as ds:
+        return load_config(run_config(ds)).is_cfd_dem
+
+
+def _bed_line(b) -> str:
+    m, sd = b["mean"], b["std"]
+    return (f"  bed, t = {b['t_start']:.3f}..{b['t_end']:.3f} s ({b['samples']} samples): 2<z> = "
+            f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm, 99 % height "
+            f"{1e3 * m['bed_height_99']:.2f} +- {1e3 * sd['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, "
+            f"dp/weight {_num(b['pressure_drop_over_weight'], '.3f')}, <F_z>/weight {_num(b['force_z_over_weight'], '.3f')}, "
+            f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (spectral), "
+            f"{_num(b['bed_height_period_crossings_s'], '.3g', ' s')} over {b['bed_height_cycles']} cycles (mean crossings), "
+            f"rms {1e3 * b['bed_height_rms']:.2f} mm")
+
+
+def _bed_only(args) -> int:
+    """A CFD-DEM run has no resolved force to test closures against: its bed statistics only."""
+    from .analysis import bed_statistics
+
+    summary = {"model": "cfd-dem", "bed": bed_statistics(args.run, t_start=args.t_start)}
+    if args.json:
+        print(json.dumps(json_safe(summary)))
+    else:
+        print(f"{args.run}: a CFD-DEM run (the a-priori closure test needs a DNS run); bed statistics")
+        print(_bed_line(summary["bed"]))
     return 0
 
 

@@ -34,6 +34,7 @@ class RunSection:
     snapshot_every: int = 1
     precision: Literal["float32", "float64"] = "float32"
     output: str = ""
+    model: Literal["dns", "cfd-dem"] = "dns"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +114,14 @@ class CollisionsSection:
 
 
 @dataclasses.dataclass(frozen=True)
+class CFDDEMSection:
+    """The unresolved model (``model = "cfd-dem"``): the gas on ``domain.cells`` (coarse cells)."""
+
+    closure: str = "beetstra"
+    drag_scale: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
 class NumericsSection:
     viscous: Literal["explicit", "crank-nicolson"] = "explicit"
     poisson: Literal["auto", "dense", "fft", "dct-fft"] = "auto"
@@ -130,6 +139,7 @@ _SECTIONS = {
     "ib": IBSection,
     "collisions": CollisionsSection,
     "numerics": NumericsSection,
+    "cfd_dem": CFDDEMSection,
 }
 
 # Explicit Adams–Bashforth 2 is stable for real negative eigenvalues z = lambda dt in [-1, 0]; the
@@ -156,6 +166,11 @@ class Config:
     ib: IBSection = IBSection()
     collisions: CollisionsSection = CollisionsSection()
     numerics: NumericsSection = NumericsSection()
+    cfd_dem: CFDDEMSection = CFDDEMSection()
+
+    @property
+    def is_cfd_dem(self) -> bool:
+        return self.run.model == "cfd-dem"
 
     def to_dict(self) -> dict:
         out = {}
@@ -334,7 +349,9 @@ def _check_particles(cfg: Config) -> None:
                      ("particles.lattice_spacing", pt.lattice_spacing)):
         _positive(key, val)
     h = cfg.spacing
-    if cfg.fluid.enabled:
+    if cfg.is_cfd_dem:
+        _check_cfd_dem(cfg)
+    elif cfg.fluid.enabled:
         if max(h) - min(h) > 1e-6 * max(h):
             raise ConfigError(f"domain: the immersed boundary needs equal spacing on all axes, got h = {list(h)} m")
         ratio = pt.diameter / h[0]
@@ -411,8 +428,46 @@ def _check_particles(cfg: Config) -> None:
             )
 
 
+def _check_cfd_dem(cfg: Config) -> None:
+    from .cfd_dem import MAX_DENSE_CELLS
+    from .closures.drag import CLOSURES
+
+    pt, c = cfg.particles, cfg.cfd_dem
+    if c.closure not in CLOSURES:
+        raise ConfigError(f"cfd_dem.closure = {c.closure!r}: must be one of {', '.join(CLOSURES)}")
+    if not c.drag_scale > 0:
+        raise ConfigError(f"cfd_dem.drag_scale = {c.drag_scale}: must be > 0 (1 = the closure as published)")
+    if pt.motion == "prescribed":
+        raise ConfigError("particles.motion = 'prescribed': run.model = 'cfd-dem' takes 'free' or 'fixed' particles")
+    if not cfg.fluid.enabled or cfg.fluid.hold_mean_velocity or any(v != 0.0 for v in cfg.fluid.body_force):
+        raise ConfigError("run.model = 'cfd-dem': needs fluid.enabled = true, without hold_mean_velocity or body_force")
+    if pt.hold_mean_velocity:
+        raise ConfigError("particles.hold_mean_velocity: not available with run.model = 'cfd-dem'")
+    h = min(cfg.spacing)
+    if h < 1.5 * pt.diameter:
+        raise ConfigError(f"domain.cells = {list(cfg.domain.cells)}: gas cells of {h * 1e3:.3g} mm are {h / pt.diameter:.2f} "
+                          f"particle diameters; run.model = 'cfd-dem' needs >= 1.5 (about 3 is usual)")
+    # the drag is explicit: the gas's relaxation rate beta / (eps rho) = 18 mu (1 - eps) F_A / (rho d^2)
+    # in a dense packing (eps = 0.36) times dt must stay below 1 (forward Euler: 2 is the stability edge)
+    from .closures.drag import get_closure
+
+    eps = 0.36
+    u = max(cfg.boundary.inflow_velocity, 0.1)
+    fa = float(get_closure(c.closure)(eps, cfg.fluid.density * pt.diameter * u / cfg.fluid.viscosity)) * c.drag_scale
+    rate = 18.0 * cfg.fluid.viscosity * (1.0 - eps) * fa / (cfg.fluid.density * pt.diameter**2)
+    if rate * cfg.run.dt > 1.0:
+        raise ConfigError(f"run.dt = {cfg.run.dt:g}: the explicit drag relaxes the gas at {rate:.3g} 1/s in a packed bed "
+                          f"(dt x rate = {rate * cfg.run.dt:.3g} > 1); allowed run.dt <= {1.0 / rate:.3g} s")
+    n = math.prod(cfg.domain.cells)
+    if n > MAX_DENSE_CELLS:
+        raise ConfigError(f"domain.cells = {list(cfg.domain.cells)}: {n} gas cells; run.model = 'cfd-dem' solves the "
+                          f"pressure densely and allows at most {MAX_DENSE_CELLS}")
+
+
 def _check(cfg: Config) -> None:
     _check_particles(cfg)
+    if cfg.is_cfd_dem and not cfg.has_particles:
+        raise ConfigError("run.model = 'cfd-dem': needs particles (particles.count > 0)")
     r, d, b, f = cfg.run, cfg.domain, cfg.boundary, cfg.fluid
     for key, val in (
         ("run.steps", r.steps),

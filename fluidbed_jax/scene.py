@@ -33,6 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import Config, ConfigError
+from .cfd_dem import CFDDEMParams, CFDDEMScene, CFDDEMState, make_cfd_dem_step
+from .cfd_dem import init_state as init_cfd_dem_state
 from .coupled import BedParams, init_bed_state, make_bed_step
 from .fluid.operators import apply_velocity_bc
 from .fluid.poisson import default_poisson_method
@@ -53,6 +55,7 @@ class Scene:
     fluid: bool = True
     ib: IBScene | None = None
     particles: ParticleScene | None = None
+    cfd_dem: CFDDEMScene | None = None
 
     @property
     def dtype(self):
@@ -60,7 +63,10 @@ class Scene:
 
     @property
     def kind(self) -> str:
-        """``"fluid"``, ``"ib"`` (fixed or prescribed spheres), ``"bed"`` (free spheres) or ``"granular"``."""
+        """``"fluid"``, ``"ib"`` (fixed or prescribed spheres), ``"bed"`` (free spheres), ``"granular"``
+        or ``"cfd-dem"`` (the unresolved model)."""
+        if self.cfd_dem is not None:
+            return "cfd-dem"
         if not self.fluid:
             return "granular"
         if self.ib is None:
@@ -246,6 +252,16 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
     axes = tuple(a for a in range(3) if cfg.fluid.hold_mean_velocity and grid.periodic(a))
     ib = pscene = None
     pt = cfg.particles
+    if cfg.is_cfd_dem:
+        if positions is None:
+            positions = initial_positions(cfg)
+        pscene = particle_scene(
+            pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
+            substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
+        )
+        cd = CFDDEMScene(grid, pscene, cfg.cfd_dem.closure, cfg.run.precision, fixed=pt.motion == "fixed")
+        return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson="dense",
+                     particles=pscene, cfd_dem=cd)
     if cfg.has_particles:
         if cfg.fluid.enabled:
             h = grid.spacing[0]
@@ -287,6 +303,8 @@ def make_step(scene: Scene):
         return make_fluid_step(g, dt, **kw)
     if scene.kind == "ib":
         return make_ib_step(g, dt, scene.ib, **kw)
+    if scene.kind == "cfd-dem":
+        return make_cfd_dem_step(scene.cfd_dem)
     if scene.kind == "bed":
         return make_bed_step(g, dt, scene.ib, scene.particles, hold_particle_mean=scene.hold_particle_mean, **kw)
     advance = make_advance(scene.particles)
@@ -304,6 +322,8 @@ def fluid_of(state):
     """The :class:`FluidState` inside any scene's state (``None`` for granular scenes)."""
     if isinstance(state, FluidState):
         return state
+    if isinstance(state, CFDDEMState):
+        return state.gas
     return getattr(state, "fluid", None)
 
 
@@ -356,6 +376,9 @@ def params_from_config(cfg: Config, scene: Scene):
         return IBParams(fluid=fluid_params_from_config(cfg, dt), radius=jnp.asarray(cfg.particles.diameter / 2, dt))
     if scene.kind == "bed":
         return BedParams(fluid=fluid_params_from_config(cfg, dt), particles=particle_params_from_config(cfg, dt))
+    if scene.kind == "cfd-dem":
+        return CFDDEMParams(fluid=fluid_params_from_config(cfg, dt), particles=particle_params_from_config(cfg, dt),
+                            drag_scale=jnp.asarray(cfg.cfd_dem.drag_scale, dt))
     return GranularParams(particles=particle_params_from_config(cfg, dt), dt=jnp.asarray(cfg.run.dt, dt))
 
 
@@ -397,6 +420,10 @@ def initial_state(cfg: Config, scene: Scene, positions=None):
         sph = Spheres(pos=pos, vel=vel0, omega=jnp.zeros_like(pos))
         return init_ib_state(initial_fluid_state(cfg, scene), sph, scene.ib, scene.grid, jnp.asarray(cfg.particles.diameter / 2, dt))
     ps = init_state(scene.particles, pos, vel0, dtype=dt)
+    if scene.kind == "cfd-dem":
+        st = init_cfd_dem_state(ps, scene.cfd_dem, cfg.particles.diameter / 2)
+        fl = initial_fluid_state(cfg, scene)  # the inflow faces of a gas at rest (superficial over eps there)
+        return dataclasses.replace(st, gas=dataclasses.replace(st.gas, vel=fl.vel))
     if scene.kind == "bed":
         return init_bed_state(initial_fluid_state(cfg, scene), ps)
     return GranularState(particles=ps, time=jnp.zeros((), dt), step=jnp.zeros((), jnp.int32))

@@ -25,6 +25,7 @@ import numpy as np
 
 from . import io
 from .config import CFL_CEILING, Config, load_config
+from .cfd_dem import CFDDEMState
 from .coupled import BedState
 from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
@@ -82,7 +83,7 @@ def diagnostic_names(scene: Scene) -> tuple:
     names = DIAGNOSTICS if scene.fluid else ()
     if scene.kind != "fluid":
         names = names + PARTICLE_DIAGNOSTICS
-    if scene.kind == "bed":
+    if scene.kind in ("bed", "cfd-dem"):
         names = names + BED_DIAGNOSTICS
     return names
 
@@ -139,7 +140,7 @@ def diagnostics(state, params, grid) -> dict:
         force = getattr(state, "force", None)
         out["particle_mean_force_z"] = jnp.mean(force[:, 2]) if force is not None else jnp.zeros((), pos.dtype)
         out.update(bed_diagnostics(pos, vel, params, grid))
-        if fluid is not None and isinstance(state, BedState):
+        if fluid is not None and isinstance(state, (BedState, CFDDEMState)):
             # plane-mean pressure of the lowest cell layer minus that of the highest (p = 0 at the outflow)
             out["pressure_drop"] = jnp.mean(fluid.p[:, :, 0]) - jnp.mean(fluid.p[:, :, -1])
     return out

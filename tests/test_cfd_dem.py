@@ -32,7 +32,7 @@ def periodic_suspension():
         st = cd.init_state(ps, scene, 5e-4)
         vel = tuple(0.2 * jnp.asarray(rng.standard_normal(grid.component_shape(c))) for c in range(3))
         st = cd.CFDDEMState(gas=cd.GasState(vel=vel, p=st.gas.p, eps=st.gas.eps, time=st.gas.time, step=st.gas.step),
-                            particles=st.particles, force=st.force, drag=st.drag)
+                            particles=st.particles, force=st.force, drag=st.drag, torque=st.torque)
         fp = FluidParams(density=1.2, viscosity=1.8e-5, dt=1e-4, body_force=jnp.zeros(3), inflow_velocity=0.0)
         params = cd.CFDDEMParams(fluid=fp, particles=ParticleParams(5e-4, 1000.0, gravity=(0.0, 0.0, 0.0)))
         step = jax.jit(cd.make_cfd_dem_step(scene))
@@ -98,3 +98,35 @@ def test_single_particle_settles_at_its_closure_terminal_velocity():
         errs.append(abs(r["error"]["final_relative"]))
     assert 1.6 < errs[0] / errs[1] < 2.4
     assert r["measured"]["re_final"] == pytest.approx(112.1, rel=1e-3)
+
+
+CFD_BED = {
+    "run": {"name": "cd", "model": "cfd-dem", "steps": 40, "dt": 1e-5, "chunk": 10, "snapshot_every": 2, "precision": "float32"},
+    "domain": {"size": [0.006, 0.006, 0.012], "cells": [2, 2, 4]},
+    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow",
+                 "inflow_velocity": 0.5},
+    "particles": {"count": 30, "init": "random", "region": [0, 0, 0, 0.006, 0.006, 0.006], "velocity": [0.0, 0.0, 0.0]},
+    "cfd_dem": {"closure": "ergun_wen_yu"},
+}
+
+
+def test_cfd_dem_run_restarts_bitwise(tmp_path):
+    """The unresolved model through the run driver: the run file layout of a bed (gas fields on the
+    coarse cells, particles, bed diagnostics) and a restart equal to the uninterrupted run bitwise."""
+    import fluidbed_jax as fb
+    from fluidbed_jax.io import read_checkpoint
+
+    with pytest.raises(fb.ConfigError, match="gas cells"):
+        fb.load_config({**CFD_BED, "domain": {"size": [0.006, 0.006, 0.012], "cells": [6, 6, 12]}})
+    cfg = fb.load_config(CFD_BED)
+    full = fb.run(cfg, tmp_path / "full.h5")
+    fb.run(cfg.replace({"run.steps": 20}), tmp_path / "half.h5")
+    fb.run(cfg, restart=tmp_path / "half.h5")
+    a, _ = read_checkpoint(tmp_path / "full.h5")
+    b, _ = read_checkpoint(tmp_path / "half.h5")
+    assert "gas_eps" in a
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    with fb.open_run(full["path"]) as ds:
+        assert ds["p"].shape[1:] == (2, 2, 4) and ds["particle_force"].shape[1:] == (30, 3)
+        assert np.all(np.isfinite(ds["bed_height_mean"].values)) and np.all(ds["pressure_drop"].values[1:] > 0)
