@@ -247,19 +247,11 @@ def pressure_operator_matrix(eps_f, grid: Grid, dtype):
 def set_gas_boundary(u, c: int, grid: Grid, inflow_superficial, eps_face):
     """Boundary faces of component ``c``: walls 0, inflow the superficial velocity over the face's
     porosity (interstitial), outflow a copy of the first interior face."""
-    u = ops.apply_velocity_bc(u, c, grid, 0.0)
-    if grid.periodic(c):
-        return u
-    n = u.shape[c]
-    shape = [1, 1, 1]
-    shape[c] = n
-    i = jax.lax.broadcasted_iota(jnp.int32, tuple(shape), c)
-    for side, kind in enumerate(grid.bc[c]):
-        if kind == INFLOW:
-            idx = 0 if side == 0 else n - 1
-            sign = 1.0 if side == 0 else -1.0
-            u = jnp.where(i == idx, sign * inflow_superficial / eps_face, u)
-    return u
+    inflow = 0.0
+    if not grid.periodic(c) and INFLOW in grid.bc[c]:
+        idx = 0 if grid.bc[c][0] == INFLOW else u.shape[c] - 1  # one inflow face per axis (an outflow is needed)
+        inflow = inflow_superficial / ops.take(eps_face, c, idx, idx + 1)
+    return ops.apply_velocity_bc(u, c, grid, inflow)
 
 
 def particle_gas_force(gas: GasState, ps: ParticleState, params: CFDDEMParams, scene: CFDDEMScene):

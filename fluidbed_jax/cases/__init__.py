@@ -7,7 +7,7 @@ Each case is a function of keyword options returning the JSON-ready dict
 
 from __future__ import annotations
 
-from .cfd_dem_cases import PACKED_OPTIONS, SETTLING_OPTIONS, packed_bed, settling_cfddem
+from .cfd_dem_cases import MINFLUID_OPTIONS, PACKED_OPTIONS, SETTLING_OPTIONS, min_fluidization, packed_bed, settling_cfddem
 from .collision import OPTIONS as _COLLISION_OPTIONS
 from .collision import collision
 from .duct import OPTIONS as _DUCT_OPTIONS
@@ -35,7 +35,8 @@ CASES = {
     "settling": (settling, _SETTLING_OPTIONS),
     "collision": (collision, _COLLISION_OPTIONS),
     "packed-bed": (packed_bed, PACKED_OPTIONS),
+    "min-fluidization": (min_fluidization, MINFLUID_OPTIONS),
     "settling-cfddem": (settling_cfddem, SETTLING_OPTIONS),
 }
 
-__all__ = ["CASES", "collision", "packed_bed", "settling_cfddem", "duct", "random_array", "sc_array", "settling", "sphere", "suspension", "taylor_green"]
+__all__ = ["CASES", "collision", "min_fluidization", "packed_bed", "settling_cfddem", "duct", "random_array", "sc_array", "settling", "sphere", "suspension", "taylor_green"]

@@ -211,3 +211,110 @@ def settling_cfddem(closure="beetstra", time=0.5, dt=1e-5, precision="float64"):
         wall,
     )
 
+
+
+MINFLUID_OPTIONS = [
+    ("closure", str, "beetstra", f"drag closure: {', '.join(CLOSURES)}"),
+    ("ramp_time", float, 0.1, "time (s) over which U0 rises linearly from 0 to 1.5 x the predicted U_mf"),
+    ("substeps", int, 4, "collision substeps per step (contact duration = dt)"),
+    ("layers", int, 18, "layers of the stack, a multiple of 3 (gas cells of 3 d; the box is twice as tall)"),
+    ("precision", str, "float32", "float32 or float64"),
+]
+
+
+def homogeneous_u_mf(closure, eps):
+    """The closure's minimum fluidization velocity of a homogeneous bed at porosity ``eps``: the ``U0``
+    at which the drag balance ``18 mu (1 - eps) F_A(eps, Re) U0 / (eps d^2)`` equals the bed's buoyant
+    weight per volume ``(1 - eps)(rho_p - rho_f) g`` (``Re = rho d U0 / mu``), by bisection."""
+    f = get_closure(closure)
+
+    def excess(u):
+        return 18.0 * MU * float(f(eps, RHO_F * D * u / MU)) * u / (eps * D**2) - (RHO_P - RHO_F) * G
+
+    lo, hi = 1e-6, 20.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess(mid) < 0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def min_fluidization(closure="beetstra", ramp_time=0.1, substeps=4, layers=18, precision="float32"):
+    """U_mf of a bed whose gas velocity is ramped up: a simple-cubic stack of touching spheres
+    (porosity 1 - pi/6 = 0.476, 6 x 6 spheres per layer, ``layers`` layers) in a box periodic in x and y,
+    gas cells of 3 d aligned with the stack (uniform porosity but for the top and bottom cells),
+    ``U0`` rising linearly to 1.5 x the closure's homogeneous U_mf over ``ramp_time``. In steady flow
+    the pressure drop over the box times its cross-section is the total gas force on the particles,
+    so the bed is carried when the pressure drop reaches the buoyant weight per area:
+    ``measured.u_mf`` is the ``U0`` at which the pressure drop (sampled every 100 steps, linearly
+    interpolated) first reaches it. Reference: :func:`homogeneous_u_mf` at the porosity of the bed's
+    interior cells. The bed's ends, where the porosity interpolated to a particle sees the free gas,
+    and the ramp make the difference: +13.6 % for 18 layers ramped over 0.03 s (the top cell's porosity
+    is higher, so its particles need a faster gas); a taller stack shrinks the ends' share."""
+    from .. import cfd_dem as cd
+    from ..fluid.step import FluidParams as _FP
+
+    _check_closure(closure)
+    require_precision(precision)
+    if not 0.01 <= ramp_time <= 5.0:
+        raise ValueError(f"--ramp-time {ramp_time}: must be in [0.01, 5] s")
+    if not 1 <= substeps <= 50:
+        raise ValueError(f"--substeps {substeps}: must be in [1, 50]")
+    if layers < 9 or layers % 3:
+        raise ValueError(f"--layers {layers}: a multiple of 3, at least 9")
+    dtype = jnp.float64 if precision == "float64" else jnp.float32
+    eps0 = 1.0 - math.pi / 6.0
+    u_ref0 = homogeneous_u_mf(closure, eps0)
+    nl, h = 6, 3.0 * D
+    size = (nl * D, nl * D, 2 * layers * D)
+    grid = Grid((2, 2, int(round(size[2] / h))), size, (("periodic", "periodic"), ("periodic", "periodic"), ("inflow", "outflow")))
+    c = (np.arange(nl) + 0.5) * D
+    x = np.stack(np.meshgrid(c, c, (np.arange(layers) + 0.5) * D, indexing="ij"), -1).reshape(-1, 3)
+    n = len(x)
+    faces = (("periodic", "periodic"), ("periodic", "periodic"), ("wall", "open"))
+    pscene = particle_scene(n, size, faces, D / 2, x, substeps=substeps, contact_substeps=substeps)
+    scene = cd.CFDDEMScene(grid, pscene, closure, precision)
+    dt = 1e-5
+    u_top = 1.5 * u_ref0
+    fp = _FP(density=jnp.asarray(RHO_F, dtype), viscosity=jnp.asarray(MU, dtype), dt=jnp.asarray(dt, dtype),
+             body_force=jnp.zeros(3, dtype), inflow_velocity=jnp.asarray(u_top, dtype),
+             inflow_ramp_time=jnp.asarray(ramp_time * 1.0, dtype))
+    pp = ParticleParams(jnp.asarray(D / 2, dtype), jnp.asarray(RHO_P, dtype), gravity=jnp.asarray([0.0, 0.0, -G], dtype))
+    params = cd.CFDDEMParams(fluid=fp, particles=pp)
+    state = cd.init_state(init_state(pscene, x, dtype=dtype), scene, D / 2)
+    step = cd.make_cfd_dem_step(scene)
+
+    @jax.jit
+    def chunk(s, p):
+        s = jax.lax.fori_loop(0, 100, lambda i, t: step(t, p), s)
+        return s, jnp.mean(s.gas.p[:, :, 0]) - jnp.mean(s.gas.p[:, :, -1])
+
+    t0 = _time.perf_counter()
+    chunk.lower(state, params).compile()
+    compile_s = _time.perf_counter() - t0
+    t0 = _time.perf_counter()
+    weight = n * (RHO_P - RHO_F) * math.pi * D**3 / 6.0 * G / (size[0] * size[1])  # Pa
+    us, dps, u_mf = [], [], math.nan
+    for k in range(int(round(ramp_time / dt / 100))):
+        state, dp = chunk(state, params)
+        t = (k + 1) * 100 * dt
+        us.append(u_top * t / ramp_time)
+        dps.append(float(dp))
+        if dps[-1] >= weight:
+            if len(dps) > 1:
+                u_mf = us[-2] + (weight - dps[-2]) * (us[-1] - us[-2]) / (dps[-1] - dps[-2])
+            else:
+                u_mf = us[-1]
+            break
+    wall = _time.perf_counter() - t0
+    # the stack fills gas cells 0 .. layers/3 - 1; all but the first and last are its interior
+    eps_bed = float(np.asarray(state.gas.eps)[:, :, 1 : layers // 3 - 1].mean())
+    u_ref = homogeneous_u_mf(closure, eps_bed)
+    return result(
+        "min-fluidization",
+        {"closure": closure, "ramp_time": ramp_time, "substeps": substeps, "precision": precision, "spheres": n,
+         "gas_cells": list(grid.shape), "u0_top": u_top, "compile_s": compile_s},
+        {"u_mf": u_mf, "porosity": eps_bed, "pressure_drop_at_end": dps[-1], "weight_per_area": weight},
+        {"u_mf": u_ref},
+        {"u_mf_relative": u_mf / u_ref - 1.0},
+        wall,
+    )
