@@ -79,7 +79,7 @@ def test_packed_bed_pressure_gradient_is_ergun(porosity):
     from fluidbed_jax.cases.cfd_dem_cases import ergun_gradient, packed_bed
 
     for u0 in (0.1, 0.2):
-        r = packed_bed(u0=u0, porosity=porosity, closure="ergun_wen_yu", steps=150)
+        r = packed_bed(u0=u0, porosity=porosity, closure="ergun_wen_yu", steps=100)
         assert r["measured"]["porosity"] == pytest.approx(porosity, rel=1e-12)
         assert r["measured"]["pressure_gradient"] == pytest.approx(ergun_gradient(porosity, u0), rel=1e-10)
 

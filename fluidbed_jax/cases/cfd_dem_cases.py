@@ -24,6 +24,7 @@ particle with the external force held over each step (first order), so the traje
 
 from __future__ import annotations
 
+import functools
 import math
 import time as _time
 
@@ -43,7 +44,7 @@ PACKED_OPTIONS = [
     ("u0", float, 0.15, "superficial gas velocity (m/s), below minimum fluidization (~0.26 m/s)"),
     ("porosity", float, 0.45, "bed porosity (0.26 < eps < 0.9): the FCC lattice's"),
     ("closure", str, "ergun_wen_yu", f"drag closure: {', '.join(CLOSURES)}"),
-    ("steps", int, 600, "time steps of 1e-5 s (the gas is steady after a few hundred)"),
+    ("steps", int, 200, "time steps of 1e-5 s, in chunks of 50 (the gas is steady after about 50)"),
     ("precision", str, "float64", "float32 or float64"),
 ]
 
@@ -71,17 +72,11 @@ def ergun_gradient(eps, u0):
     return 150.0 * MU * u0 * phi**2 / (eps**3 * D**2) + 1.75 * RHO_F * u0**2 * phi / (eps**3 * D)
 
 
-def packed_bed(u0=0.15, porosity=0.45, closure="ergun_wen_yu", steps=600, precision="float64"):
+@functools.lru_cache(maxsize=8)
+def _packed_bed_setup(porosity, closure, precision):
+    """The bed, its scene and initial state, and the compiled 50-step chunk (reused across ``u0``)."""
     from .. import cfd_dem as cd
 
-    _check_closure(closure)
-    require_precision(precision)
-    if not 0.0 < u0 <= 5.0:
-        raise ValueError(f"--u0 {u0}: must be in (0, 5] m/s")
-    if not 0.26 < porosity < 0.9:
-        raise ValueError(f"--porosity {porosity}: must be in (0.26, 0.9) (an FCC lattice of touching spheres has 0.26)")
-    if steps < 50:
-        raise ValueError(f"--steps {steps}: at least 50")
     dtype = jnp.float64 if precision == "float64" else jnp.float32
     phi = 1.0 - porosity
     vp = math.pi * D**3 / 6.0
@@ -93,20 +88,36 @@ def packed_bed(u0=0.15, porosity=0.45, closure="ergun_wen_yu", steps=600, precis
     base = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]]) + 0.25
     cells = np.stack(np.meshgrid(np.arange(2 * nxy), np.arange(2 * nxy), np.arange(2 * bed[0], 2 * bed[1]), indexing="ij"), -1).reshape(-1, 3)
     x = ((cells[:, None, :] + base[None]).reshape(-1, 3)) * a
-    n = len(x)
     faces = (("periodic", "periodic"), ("periodic", "periodic"), ("wall", "open"))
-    pscene = particle_scene(n, size, faces, D / 2, x, search="none")
+    pscene = particle_scene(len(x), size, faces, D / 2, x, search="none")
     scene = cd.CFDDEMScene(grid, pscene, closure, precision, fixed=True)
+    state = cd.init_state(init_state(pscene, x, dtype=dtype), scene, D / 2)
+    fp, pp = _params(dtype, 1e-5, 0.1)
+    step = cd.make_cfd_dem_step(scene)
+    t0 = _time.perf_counter()
+    chunk = jax.jit(lambda s, p: jax.lax.fori_loop(0, 50, lambda i, t: step(t, p), s)).lower(
+        state, cd.CFDDEMParams(fluid=fp, particles=pp)).compile()
+    return grid, bed, x, scene, state, chunk, _time.perf_counter() - t0
+
+
+def packed_bed(u0=0.15, porosity=0.45, closure="ergun_wen_yu", steps=200, precision="float64"):
+    from .. import cfd_dem as cd
+
+    _check_closure(closure)
+    require_precision(precision)
+    if not 0.0 < u0 <= 5.0:
+        raise ValueError(f"--u0 {u0}: must be in (0, 5] m/s")
+    if not 0.26 < porosity < 0.9:
+        raise ValueError(f"--porosity {porosity}: must be in (0.26, 0.9) (an FCC lattice of touching spheres has 0.26)")
+    if steps < 100:
+        raise ValueError(f"--steps {steps}: at least 100 (two chunks of 50)")
+    dtype = jnp.float64 if precision == "float64" else jnp.float32
+    grid, bed, x, scene, state, chunk, compile_s = _packed_bed_setup(porosity, closure, precision)
+    nz, h, n = grid.shape[2], grid.spacing[2], len(x)
     fp, pp = _params(dtype, 1e-5, u0)
     params = cd.CFDDEMParams(fluid=fp, particles=pp)
-    state = cd.init_state(init_state(pscene, x, dtype=dtype), scene, D / 2)
-    step = jax.jit(cd.make_cfd_dem_step(scene))
-    chunk = jax.jit(lambda s, p: jax.lax.fori_loop(0, 50, lambda i, t: step(t, p), s))
     t0 = _time.perf_counter()
-    state = step(state, params)
-    compile_s = _time.perf_counter() - t0
-    t0 = _time.perf_counter()
-    done, history = 1, []
+    done, history = 0, []
     while done < steps:
         state = chunk(state, params)
         done += 50
