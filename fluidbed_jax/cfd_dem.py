@@ -21,10 +21,11 @@ the closure's drag (convention A, :mod:`fluidbed_jax.closures.drag`, scaled by `
 pressure force and the hydrostatic buoyancy the dynamic pressure leaves out; gravity and collisions
 are the DNS's resolver (:mod:`fluidbed_jax.particles`). ``Re_i = rho d eps_i |u - v_i| / mu``.
 
-Mapping: trilinear. Gas velocity and pressure gradient are interpolated to the particle from the
-face lattice of each component, the porosity from the cell centres
-(:func:`fluidbed_jax.closures.coarse_grain.interpolate`, the a-priori analysis's interpolation); the
-particles' solid volume and drag are deposited with the transposed weights
+Mapping (``CFDDEMScene.mapping``): trilinear (default), PCM or Gaussian with a smoothing length.
+Gas velocity and pressure gradient are interpolated to the particle from the face lattice of each
+component, the porosity from the cell centres (:func:`fluidbed_jax.closures.coarse_grain.interpolate`,
+the a-priori analysis's interpolation); the particles' solid volume and drag are deposited with the
+transposed weights
 (:func:`~fluidbed_jax.closures.coarse_grain.deposit`), onto the cells (porosity for continuity) and
 onto each face lattice (porosity and drag for momentum). With the same weights both ways, the drag
 the gas loses is the drag the particles gain to round-off, and the pressure forces on gas
@@ -75,7 +76,9 @@ POROSITY_FLOOR = 0.2  # eps is clipped below this (a deposit that overfills a no
 class CFDDEMScene:
     """Static choices: the coarse gas grid, the particle scene, the closure and the precision;
     ``fixed``: the particles never move (a fixed bed); ``two_way = False``: the gas is held as it is
-    (one-way coupling: the particles feel the gas, the gas does not feel them)."""
+    (one-way coupling: the particles feel the gas, the gas does not feel them); ``mapping``:
+    ``"trilinear"``, ``"pcm"`` or ``"gaussian"`` (standard deviation ``smoothing_length``, m) for the
+    particle-gas mapping both ways (:func:`fluidbed_jax.closures.coarse_grain.deposit`)."""
 
     grid: Grid
     particles: ParticleScene
@@ -83,9 +86,15 @@ class CFDDEMScene:
     precision: str = "float32"
     fixed: bool = False
     two_way: bool = True
+    mapping: str = "trilinear"
+    smoothing_length: float = 0.0
 
     def __post_init__(self):
         get_closure(self.closure)
+        if self.mapping not in cg.MAPPINGS:
+            raise ValueError(f"mapping {self.mapping!r}; allowed: {', '.join(cg.MAPPINGS)}")
+        if self.mapping == "gaussian" and not self.smoothing_length > 0:
+            raise ValueError("mapping 'gaussian' needs a smoothing_length > 0 (m)")
         if self.grid.n_cells > MAX_DENSE_CELLS:
             raise ValueError(f"CFD-DEM gas grid {self.grid.shape}: {self.grid.n_cells} cells; the dense pressure solve "
                              f"allows at most {MAX_DENSE_CELLS} (coarsen the gas cells)")
@@ -93,6 +102,10 @@ class CFDDEMScene:
     @property
     def dtype(self):
         return jnp.float64 if self.precision == "float64" else jnp.float32
+
+    @property
+    def map_kw(self) -> dict:
+        return {"method": self.mapping, "width": self.smoothing_length if self.mapping == "gaussian" else None}
 
 
 class GasState(eqx.Module):
@@ -142,14 +155,15 @@ def _node_volumes(grid: Grid, lattice):
     return jnp.asarray(v)
 
 
-def porosities(pos, radius, grid: Grid, dtype):
-    """Porosity on the cells and on the three face lattices from trilinear deposits of the particles'
-    volume, clipped below at :data:`POROSITY_FLOOR`."""
+def porosities(pos, radius, grid: Grid, dtype, map_kw=None):
+    """Porosity on the cells and on the three face lattices from deposits of the particles' volume
+    (trilinear unless ``map_kw`` names another mapping), clipped below at :data:`POROSITY_FLOOR`."""
+    map_kw = map_kw or {}
     n = pos.shape[0]
     vp = jnp.full((n,), 4.0 / 3.0 * math.pi, dtype) * jnp.asarray(radius, dtype) ** 3
     out = []
     for lattice in ("cells", 0, 1, 2):
-        solid = cg.deposit(vp, grid, pos, lattice=lattice) / _node_volumes(grid, lattice).astype(dtype)
+        solid = cg.deposit(vp, grid, pos, lattice=lattice, **map_kw) / _node_volumes(grid, lattice).astype(dtype)
         out.append(jnp.clip(1.0 - solid, POROSITY_FLOOR, 1.0))
     return out[0], tuple(out[1:])
 
@@ -262,9 +276,10 @@ def particle_gas_force(gas: GasState, ps: ParticleState, params: CFDDEMParams, s
     R = jnp.asarray(pp.radius, dtype)
     d = 2.0 * R
     vp = 4.0 / 3.0 * math.pi * R**3
-    u = jnp.stack([cg.interpolate(gas.vel[c], grid, pos, lattice=c) for c in range(3)], axis=-1)
-    gradp = jnp.stack([cg.interpolate(ops.gradient(gas.p, c, grid), grid, pos, lattice=c) for c in range(3)], axis=-1)
-    eps = cg.interpolate(gas.eps, grid, pos)
+    kw = scene.map_kw
+    u = jnp.stack([cg.interpolate(gas.vel[c], grid, pos, lattice=c, **kw) for c in range(3)], axis=-1)
+    gradp = jnp.stack([cg.interpolate(ops.gradient(gas.p, c, grid), grid, pos, lattice=c, **kw) for c in range(3)], axis=-1)
+    eps = cg.interpolate(gas.eps, grid, pos, **kw)
     slip = u - ps.vel
     speed = jnp.sqrt(jnp.sum(slip * slip, axis=-1))
     re = fp.density * d * eps * speed / fp.viscosity
@@ -274,7 +289,7 @@ def particle_gas_force(gas: GasState, ps: ParticleState, params: CFDDEMParams, s
 
 def init_gas(pos, radius, scene: CFDDEMScene) -> GasState:
     dtype = scene.dtype
-    eps_c, _ = porosities(jnp.asarray(pos, dtype), radius, scene.grid, dtype)
+    eps_c, _ = porosities(jnp.asarray(pos, dtype), radius, scene.grid, dtype, scene.map_kw)
     vel = tuple(jnp.zeros(scene.grid.component_shape(c), dtype) for c in range(3))
     return GasState(vel=vel, p=jnp.zeros(scene.grid.shape, dtype), eps=eps_c, time=jnp.zeros((), dtype),
                     step=jnp.zeros((), jnp.int32))
@@ -304,18 +319,18 @@ def make_cfd_dem_step(scene: CFDDEMScene):
         # 2. particles to x^{n+1} (gravity inside the resolver; buoyancy of the hydrostatic part here)
         new_ps = ps if scene.fixed else advance(ps, pp, force - rho * vp * g[None, :], jnp.zeros_like(force), dt)
         t1 = gas.time + dt
-        eps_c1, eps_f1 = porosities(new_ps.pos, R, grid, dtype)
+        eps_c1, eps_f1 = porosities(new_ps.pos, R, grid, dtype, scene.map_kw)
         if not scene.two_way:  # the gas velocity and pressure held; the porosity follows the particles
             held = GasState(vel=gas.vel, p=gas.p, eps=eps_c1, time=t1, step=gas.step + 1)
             return CFDDEMState(gas=held, particles=new_ps, force=force, drag=drag, torque=state.torque)
-        _, eps_f0 = porosities(ps.pos, R, grid, dtype)
+        _, eps_f0 = porosities(ps.pos, R, grid, dtype, scene.map_kw)
         # 3. predictor: momentum density eps rho u, with the drag sink deposited on each face lattice
         conv = convection_term(gas.vel, eps_f0, grid)
         visc = viscous_term(gas.vel, eps_f0, grid)
         u_in = fp.inflow_at(t1)
         star = []
         for c in range(3):
-            sink = cg.deposit(drag[:, c], grid, ps.pos, lattice=c) / vol[c]
+            sink = cg.deposit(drag[:, c], grid, ps.pos, lattice=c, **scene.map_kw) / vol[c]
             m = eps_f0[c] * rho * gas.vel[c] + dt * (-rho * conv[c] + mu * visc[c] - sink)  # the gas loses the drag
             u = m / (eps_f1[c] * rho)
             star.append(set_gas_boundary(u, c, grid, u_in, eps_f1[c]))
@@ -333,12 +348,12 @@ def make_cfd_dem_step(scene: CFDDEMScene):
 def gas_momentum(state: CFDDEMState, scene: CFDDEMScene, params: CFDDEMParams):
     """Total gas momentum ``sum_f V_f eps_f rho u_f`` per component (kg m/s)."""
     grid, dtype = scene.grid, scene.dtype
-    _, eps_f = porosities(state.particles.pos, params.particles.radius, grid, dtype)
+    _, eps_f = porosities(state.particles.pos, params.particles.radius, grid, dtype, scene.map_kw)
     return jnp.stack([jnp.sum(_node_volumes(grid, c).astype(dtype) * eps_f[c] * params.fluid.density * state.gas.vel[c])
                       for c in range(3)])
 
 
 def continuity_residual(old: CFDDEMState, new: CFDDEMState, scene: CFDDEMScene, params: CFDDEMParams):
     """``div(eps^{n+1} u^{n+1}) + (eps^{n+1} - eps^n)/dt`` on the cells (1/s)."""
-    _, eps_f = porosities(new.particles.pos, params.particles.radius, scene.grid, scene.dtype)
+    _, eps_f = porosities(new.particles.pos, params.particles.radius, scene.grid, scene.dtype, scene.map_kw)
     return weighted_divergence(new.gas.vel, eps_f, scene.grid) + (new.gas.eps - old.gas.eps) / params.fluid.dt

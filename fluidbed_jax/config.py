@@ -119,6 +119,8 @@ class CFDDEMSection:
 
     closure: str = "beetstra"
     drag_scale: float = 1.0
+    mapping: Literal["trilinear", "pcm", "gaussian"] = "trilinear"
+    smoothing_length: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -439,6 +441,9 @@ def _check_cfd_dem(cfg: Config) -> None:
         raise ConfigError(f"cfd_dem.drag_scale = {c.drag_scale}: must be > 0 (1 = the closure as published)")
     if pt.motion == "prescribed":
         raise ConfigError("particles.motion = 'prescribed': run.model = 'cfd-dem' takes 'free' or 'fixed' particles")
+    if (c.mapping == "gaussian") != (c.smoothing_length > 0) or c.smoothing_length < 0:
+        raise ConfigError(f"cfd_dem.smoothing_length = {c.smoothing_length}: must be > 0 (m) with mapping = 'gaussian' "
+                          f"and 0 otherwise (mapping = {c.mapping!r})")
     if not cfg.fluid.enabled or cfg.fluid.hold_mean_velocity or any(v != 0.0 for v in cfg.fluid.body_force):
         raise ConfigError("run.model = 'cfd-dem': needs fluid.enabled = true, without hold_mean_velocity or body_force")
     if pt.hold_mean_velocity:

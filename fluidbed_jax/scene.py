@@ -259,7 +259,8 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
             pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
             substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
         )
-        cd = CFDDEMScene(grid, pscene, cfg.cfd_dem.closure, cfg.run.precision, fixed=pt.motion == "fixed")
+        cd = CFDDEMScene(grid, pscene, cfg.cfd_dem.closure, cfg.run.precision, fixed=pt.motion == "fixed",
+                         mapping=cfg.cfd_dem.mapping, smoothing_length=cfg.cfd_dem.smoothing_length)
         return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson="dense",
                      particles=pscene, cfd_dem=cd)
     if cfg.has_particles:

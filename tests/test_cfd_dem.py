@@ -16,10 +16,11 @@ from fluidbed_jax.particles import ParticleParams, init_state, particle_scene
 PER = (("periodic", "periodic"),) * 3
 
 
-@pytest.fixture(scope="module")
-def periodic_suspension():
+@pytest.fixture(scope="module", params=["trilinear", "pcm", "gaussian"])
+def periodic_suspension(request):
     """32 spheres (d = 1 mm) moving at random through a random gas flow in a periodic 12 mm box of
-    4^3 gas cells, float64, dt = 1e-4 s (the porosity of a cell changes by up to 7e-4 per step)."""
+    4^3 gas cells, float64, dt = 1e-4 s (the porosity of a cell changes by up to 7e-4 per step), for
+    each particle-gas mapping (Gaussian: standard deviation 1.5 d)."""
     with jax.enable_x64(True):
         L = 0.012
         grid = Grid((4, 4, 4), (L, L, L), PER)
@@ -28,7 +29,8 @@ def periodic_suspension():
         rng = np.random.default_rng(0)
         pscene = particle_scene(32, (L, L, L), PER, 5e-4, x)
         ps = init_state(pscene, x, 0.3 * rng.standard_normal(x.shape), dtype=jnp.float64)
-        scene = cd.CFDDEMScene(grid, pscene, "beetstra", "float64")
+        scene = cd.CFDDEMScene(grid, pscene, "beetstra", "float64", mapping=request.param,
+                               smoothing_length=1.5e-3 if request.param == "gaussian" else 0.0)
         st = cd.init_state(ps, scene, 5e-4)
         vel = tuple(0.2 * jnp.asarray(rng.standard_normal(grid.component_shape(c))) for c in range(3))
         st = cd.CFDDEMState(gas=cd.GasState(vel=vel, p=st.gas.p, eps=st.gas.eps, time=st.gas.time, step=st.gas.step),
@@ -37,7 +39,7 @@ def periodic_suspension():
         params = cd.CFDDEMParams(fluid=fp, particles=ParticleParams(5e-4, 1000.0, gravity=(0.0, 0.0, 0.0)))
         step = jax.jit(cd.make_cfd_dem_step(scene))
         states = [st]
-        for _ in range(12):
+        for _ in range(12 if request.param == "trilinear" else 6):
             states.append(step(states[-1], params))
         yield scene, params, states
 
@@ -52,11 +54,12 @@ def _total_momentum(st, scene, params):
 def test_volume_averaged_continuity_holds_to_round_off(periodic_suspension):
     scene, params, states = periodic_suspension
     with jax.enable_x64(True):
+        rates = []
         for old, new in zip(states[:-1], states[1:]):
             r = np.asarray(cd.continuity_residual(old, new, scene, params))
-            rate = np.max(np.abs(np.asarray(new.gas.eps - old.gas.eps))) / float(params.fluid.dt)
-            assert rate > 1.0  # the particles do move the porosity
-            assert np.max(np.abs(r)) < 1e-11 * max(rate, 1.0)
+            rates.append(np.max(np.abs(np.asarray(new.gas.eps - old.gas.eps))) / float(params.fluid.dt))
+            assert np.max(np.abs(r)) < 1e-11 * max(rates[-1], 1.0)
+        assert max(rates) > 1.0  # the particles do move the porosity (with PCM only when one changes cell)
 
 
 def test_two_way_coupling_conserves_momentum(periodic_suspension):

@@ -605,61 +605,83 @@ def _axis_stencil(x, grid: Grid, a: int, extrapolate: bool, face: bool = False):
     return i0, i0 + 1, t
 
 
-def _lattice_stencils(positions, grid: Grid, lattice, extrapolate: bool):
+MAPPINGS = ("trilinear", "pcm", "gaussian")
+
+
+def _check_lattice(lattice):
     if lattice != "cells" and lattice not in (0, 1, 2):
         raise ValueError(f"lattice {lattice!r}; allowed: 'cells' or a velocity component 0, 1, 2 (its faces)")
-    return [_axis_stencil(positions[:, a], grid, a, extrapolate, face=(lattice == a)) for a in range(3)]
 
 
-def _corners(st):
-    """The 8 ``(weight, (i, j, k))`` corners of the trilinear stencils ``st``."""
-    for bx in range(2):
-        wx = st[0][2] if bx else 1.0 - st[0][2]
-        for by in range(2):
-            wy = st[1][2] if by else 1.0 - st[1][2]
-            for bz in range(2):
-                wz = st[2][2] if bz else 1.0 - st[2][2]
-                yield wx * wy * wz, (st[0][bx], st[1][by], st[2][bz])
+def _axis_weights(x, grid: Grid, a: int, face: bool, method: str, width, extrapolate: bool = False):
+    """Per-axis node indices ``(N, K)`` and weights ``(N, K)`` (summing to 1) of a particle-to-lattice
+    mapping along axis ``a``: ``"trilinear"`` (the two neighbouring nodes, :func:`_axis_stencil`),
+    ``"pcm"`` (the node whose dual cell holds the particle: its cell, for cell centres) or
+    ``"gaussian"`` (the integrals of a Gaussian of standard deviation ``width`` over the nodes' dual
+    cells, truncated at 4 ``width`` and renormalised, also where a bounded end cuts it)."""
+    if method == "trilinear":
+        i0, i1, t = _axis_stencil(x, grid, a, extrapolate, face)
+        return jnp.stack([i0, i1], axis=-1), jnp.stack([1.0 - t, t], axis=-1)
+    h, n = grid.spacing[a], grid.shape[a]
+    per = grid.periodic(a)
+    nodes = n if per or not face else n + 1
+    off = 0.0 if face else 0.5
+    if method == "pcm":
+        i = jnp.floor(x / h - off + 0.5).astype(jnp.int32)
+        i = jnp.mod(i, nodes) if per else jnp.clip(i, 0, nodes - 1)
+        return i[:, None], jnp.ones(x.shape + (1,), x.dtype)
+    if method == "gaussian":
+        half = int(math.ceil(4.0 * _concrete_max(width, "width") / h)) + 1
+        # node i's dual cell [(i + off - 1/2) h, (i + off + 1/2) h] is cell i of the coordinate shifted by off - 1/2
+        idx, w = jax.vmap(lambda y: _gaussian_weights_1d(y, h, nodes, per, width, half))(x - (off - 0.5) * h)
+        return (jnp.mod(idx, nodes) if per else jnp.clip(idx, 0, nodes - 1)), w
+    raise ValueError(f"mapping {method!r}; allowed: {', '.join(MAPPINGS)}")
 
 
-@partial(jax.jit, static_argnames=("grid", "method", "extrapolate", "lattice"))
-def interpolate(field, grid: Grid, positions, *, method: str = "trilinear", extrapolate: bool = False, lattice="cells"):
+def _product(weights):
+    """The tensor-product stencil of three per-axis ``(idx (N, K_a), w (N, K_a))`` sets: the index
+    arrays broadcast to ``(N, Kx, Ky, Kz)`` and the weights ``(N, Kx, Ky, Kz)``."""
+    (ix, wx), (iy, wy), (iz, wz) = weights
+    idx = (ix[:, :, None, None], iy[:, None, :, None], iz[:, None, None, :])
+    return idx, wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]
+
+
+@partial(jax.jit, static_argnames=("grid", "method", "extrapolate", "lattice", "width"))
+def interpolate(field, grid: Grid, positions, *, method: str = "trilinear", extrapolate: bool = False, lattice="cells",
+                width=None):
     """Interpolate a field on the cell centres (``grid.shape (+ (k,))``) or, with ``lattice = c``, on the
     faces of velocity component ``c`` (``grid.component_shape(c)``) to ``positions`` ``(N, 3)``.
 
     ``method="trilinear"`` (as DEM codes do; Deen et al. 2007) uses the 8 surrounding nodes, wrapping
     periodic axes; between a bounded face and the first cell centre the value is held constant
-    unless ``extrapolate=True`` (then linear fields are reproduced everywhere). ``method="cell"``
-    returns the value of the cell that contains the particle (cell centres only). The trilinear
-    weights at a point sum to 1: :func:`deposit` is the exact transpose. Returns ``(N (+ , k))``.
+    unless ``extrapolate=True`` (then linear fields are reproduced everywhere). ``"pcm"`` (or
+    ``"cell"``) takes the value of the node whose dual cell holds the particle (its cell, for cell
+    centres); ``"gaussian"`` a Gaussian-weighted average of standard deviation ``width`` (m) over the
+    nodes (:func:`_axis_weights`). The weights at a point sum to 1: :func:`deposit` with the same
+    method is the exact transpose. Returns ``(N (+ , k))``.
     """
     field = jnp.asarray(field)
     pos = jnp.asarray(positions)
-    if method == "cell":
-        if lattice != "cells":
-            raise ValueError("method 'cell' interpolates cell-centred fields only")
-        ix, iy, iz = _containing_cell(pos, grid)
-        return field[ix, iy, iz]
-    if method != "trilinear":
-        raise ValueError(f"method {method!r}; allowed: 'trilinear', 'cell'")
+    _check_lattice(lattice)
+    method = "pcm" if method == "cell" else method
+    if method not in MAPPINGS:
+        raise ValueError(f"method {method!r}; allowed: 'trilinear', 'pcm' (or 'cell'), 'gaussian'")
+    idx, w = _product([_axis_weights(pos[:, a], grid, a, lattice == a, method, width, extrapolate) for a in range(3)])
     extra = field.ndim - 3
-    out = 0.0
-    for w, idx in _corners(_lattice_stencils(pos, grid, lattice, extrapolate)):
-        out = out + w.reshape(w.shape + (1,) * extra) * field[idx]
-    return out
+    return jnp.sum(w.reshape(w.shape + (1,) * extra) * field[idx], axis=(1, 2, 3))
 
 
-@partial(jax.jit, static_argnames=("grid", "lattice"))
-def deposit(values, grid: Grid, positions, *, lattice="cells"):
-    """Sum ``values`` ``(N (+ , k))`` held at ``positions`` onto the nodes of a lattice with the
-    trilinear weights of :func:`interpolate` (the transpose of interpolation, so the total is
-    conserved and ``sum(deposit(a) * f) == sum(a * interpolate(f))``). Returns
-    ``grid.shape (+ (k,))`` (cells) or ``grid.component_shape(lattice) (+ (k,))`` (faces)."""
+@partial(jax.jit, static_argnames=("grid", "lattice", "method", "width"))
+def deposit(values, grid: Grid, positions, *, lattice="cells", method="trilinear", width=None):
+    """Sum ``values`` ``(N (+ , k))`` held at ``positions`` onto the nodes of a lattice with the weights
+    of :func:`interpolate` (its transpose, so the total is conserved and
+    ``sum(deposit(a) * f) == sum(a * interpolate(f))``). Returns ``grid.shape (+ (k,))`` (cells) or
+    ``grid.component_shape(lattice) (+ (k,))`` (faces)."""
     values = jnp.asarray(values)
     pos = jnp.asarray(positions)
+    _check_lattice(lattice)
     shape = grid.shape if lattice == "cells" else grid.component_shape(lattice)
     extra = values.shape[1:]
-    out = jnp.zeros(tuple(shape) + extra, values.dtype)
-    for w, idx in _corners(_lattice_stencils(pos, grid, lattice, False)):
-        out = out.at[idx].add(w.reshape(w.shape + (1,) * len(extra)) * values)
-    return out
+    idx, w = _product([_axis_weights(pos[:, a], grid, a, lattice == a, method, width) for a in range(3)])
+    contrib = w.reshape(w.shape + (1,) * len(extra)) * values.reshape(values.shape[:1] + (1, 1, 1) + extra)
+    return jnp.zeros(tuple(shape) + extra, values.dtype).at[idx].add(contrib)
