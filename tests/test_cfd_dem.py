@@ -133,3 +133,16 @@ def test_cfd_dem_run_restarts_bitwise(tmp_path):
     with fb.open_run(full["path"]) as ds:
         assert ds["p"].shape[1:] == (2, 2, 4) and ds["particle_force"].shape[1:] == (30, 3)
         assert np.all(np.isfinite(ds["bed_height_mean"].values)) and np.all(ds["pressure_drop"].values[1:] > 0)
+
+
+@pytest.mark.slow
+def test_minimum_fluidization_approaches_the_closure_balance():
+    """U_mf of a simple-cubic stack against the closure's homogeneous balance: the stack's ends (its
+    top cell is looser) raise it by an amount that halves when the stack doubles (measured +13.6 % and
+    +6.0 % for 18 and 36 layers; +14.6 % for 18 layers ramped twice as slowly, so the ramp is not
+    the cause); extrapolated linearly in 1 / height the bed's U_mf is the closure's within 3 %."""
+    from fluidbed_jax.cases.cfd_dem_cases import min_fluidization
+
+    e = {n: min_fluidization(layers=n, ramp_time=0.03)["error"]["u_mf_relative"] for n in (18, 36)}
+    assert 0.0 < e[36] < e[18]
+    assert abs(2 * e[36] - e[18]) < 0.03

@@ -259,8 +259,9 @@ def min_fluidization(closure="beetstra", ramp_time=0.1, substeps=4, layers=18, p
     ``measured.u_mf`` is the ``U0`` at which the pressure drop (sampled every 100 steps, linearly
     interpolated) first reaches it. Reference: :func:`homogeneous_u_mf` at the porosity of the bed's
     interior cells. The bed's ends, where the porosity interpolated to a particle sees the free gas,
-    and the ramp make the difference: +13.6 % for 18 layers ramped over 0.03 s (the top cell's porosity
-    is higher, so its particles need a faster gas); a taller stack shrinks the ends' share."""
+    make the difference: +13.6 % for 18 layers and +6.0 % for 36 (ramped over 0.03 s; +14.6 % for 18
+    layers over 0.06 s): the top cell's porosity is higher, so its particles need a faster gas, and
+    the share halves as the stack doubles (extrapolated in 1 / height: -1.6 %)."""
     from .. import cfd_dem as cd
     from ..fluid.step import FluidParams as _FP
 
