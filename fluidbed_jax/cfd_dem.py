@@ -182,12 +182,12 @@ def viscous_term(vel, eps_f, grid: Grid):
         P = ops.pad_velocity(vel[c], c, grid)
         E = _pad_scalar_even(eps_f[c], grid)
         centre = ops._interior(P)
+        e_c = ops._interior(E)
         total = 0.0
         for a in range(3):
             n = P.shape[a]
             up = ops._inner(P, a, 2, n) - centre
             down = centre - ops._inner(P, a, 0, n - 2)
-            e_c = ops._interior(E)
             e_up = 0.5 * (ops._inner(E, a, 2, n) + e_c)
             e_down = 0.5 * (ops._inner(E, a, 0, n - 2) + e_c)
             total = total + (e_up * up - e_down * down) / (h[a] * h[a])
@@ -212,26 +212,14 @@ def convection_term(vel, eps_f, grid: Grid):
         out.append((ops.take(flux, c, 1, nf) - ops.take(flux, c, 0, nf - 1)) / h[c])
     for a, c in ((0, 1), (0, 2), (1, 2)):
         # c-momentum through a-faces: q_a at the edges times u_c at the edges; and a-momentum through c-faces
-        qa_uc = _edge_product(Pq[a], Pu[c], a, c, grid)
-        qc_ua = _edge_product(Pu[a], Pq[c], a, c, grid)
+        qa_uc = ops.edge_product(Pq[a], Pu[c], a, c, grid)
+        qc_ua = ops.edge_product(Pu[a], Pq[c], a, c, grid)
         na, nc = grid.shape[a], grid.shape[c]
         Ec = ops.take(qa_uc, c, 0, grid.n_faces(c))
         out[c] = out[c] + (ops.take(Ec, a, 1, na + 1) - ops.take(Ec, a, 0, na)) / h[a]
         Ea = ops.take(qc_ua, a, 0, grid.n_faces(a))
         out[a] = out[a] + (ops.take(Ea, c, 1, nc + 1) - ops.take(Ea, c, 0, nc)) / h[c]
     return tuple(out)
-
-
-def _edge_product(Pa, Pc, a: int, c: int, grid: Grid):
-    """Padded component ``a`` interpolated along ``c`` times padded component ``c`` interpolated along
-    ``a``, on the a-c edges (the layout of :func:`fluidbed_jax.fluid.operators._edge_flux`)."""
-    na, nc = grid.shape[a], grid.shape[c]
-    b = 3 - a - c
-    Pa = ops.take(ops.take(Pa, a, 1, na + 2), b, 1, grid.shape[b] + 1)
-    Pc = ops.take(ops.take(Pc, c, 1, nc + 2), b, 1, grid.shape[b] + 1)
-    ua = ops.take(Pa, c, 0, nc + 1) + ops.take(Pa, c, 1, nc + 2)
-    uc = ops.take(Pc, a, 0, na + 1) + ops.take(Pc, a, 1, na + 2)
-    return 0.25 * ua * uc
 
 
 def weighted_divergence(vel, eps_f, grid: Grid):

@@ -241,6 +241,17 @@ def packed_positions(cfg: Config) -> np.ndarray:
     return x
 
 
+def _particle_scene(cfg: Config, positions=None) -> ParticleScene:
+    """The collision resolver's static scene, sized from ``positions`` (default: the config's start)."""
+    pt = cfg.particles
+    if positions is None:
+        positions = initial_positions(cfg)
+    return particle_scene(
+        pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
+        substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
+    )
+
+
 def scene_from_config(cfg: Config, positions=None) -> Scene:
     if cfg.run.precision == "float64" and not jax.config.jax_enable_x64:
         # float64 arrays need JAX's x64 mode; without it jnp silently makes float32.
@@ -253,12 +264,7 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
     ib = pscene = None
     pt = cfg.particles
     if cfg.is_cfd_dem:
-        if positions is None:
-            positions = initial_positions(cfg)
-        pscene = particle_scene(
-            pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
-            substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
-        )
+        pscene = _particle_scene(cfg, positions)
         cd = CFDDEMScene(grid, pscene, cfg.cfd_dem.closure, cfg.run.precision, fixed=pt.motion == "fixed",
                          mapping=cfg.cfd_dem.mapping, smoothing_length=cfg.cfd_dem.smoothing_length)
         return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson="dense",
@@ -272,12 +278,7 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
             motion = "fixed" if pt.motion == "free" else pt.motion
             ib = IBScene(pt.count, MarkerLayout(count, cfg.ib.retraction), cfg.ib.kernel, cfg.ib.iterations, motion)
         if pt.motion == "free" or not cfg.fluid.enabled:
-            if positions is None:
-                positions = initial_positions(cfg)
-            pscene = particle_scene(
-                pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
-                substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
-            )
+            pscene = _particle_scene(cfg, positions)
     return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson=poisson,
                  mean_flow_axes=axes, hold_particle_mean=cfg.particles.hold_mean_velocity, fluid=cfg.fluid.enabled,
                  ib=ib, particles=pscene)

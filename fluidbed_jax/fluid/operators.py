@@ -156,21 +156,26 @@ def divergence(vel, grid: Grid):
     return out
 
 
-def _edge_flux(Ps, a: int, c: int, grid: Grid):
-    """``u_a u_c`` on the edges between a-faces and c-faces (a != c), centred along the third axis.
+def edge_product(Pa, Pc, a: int, c: int, grid: Grid):
+    """Padded ``Pa`` (on a-faces) interpolated along ``c`` times padded ``Pc`` (on c-faces) interpolated
+    along ``a``, on the edges between a-faces and c-faces (a != c), centred along the third axis.
 
     Shape: ``n_a + 1`` along ``a`` and ``n_c + 1`` along ``c`` (faces 0..n; along a periodic axis face
-    n is face 0 again), ``n_b`` along ``b``. Both momentum components use the same edge product, so it
-    is computed once per pair.
+    n is face 0 again), ``n_b`` along ``b``.
     """
     na, nc = grid.shape[a], grid.shape[c]
-    Pa, Pc = Ps[a], Ps[c]
     b = 3 - a - c
     Pa = take(take(Pa, a, 1, na + 2), b, 1, grid.shape[b] + 1)
     Pc = take(take(Pc, c, 1, nc + 2), b, 1, grid.shape[b] + 1)
     ua = take(Pa, c, 0, nc + 1) + take(Pa, c, 1, nc + 2)  # u_a interpolated along c onto c-faces
     uc = take(Pc, a, 0, na + 1) + take(Pc, a, 1, na + 2)  # u_c interpolated along a onto a-faces
     return 0.25 * ua * uc
+
+
+def _edge_flux(Ps, a: int, c: int, grid: Grid):
+    """``u_a u_c`` on the a-c edges (:func:`edge_product` of the velocity with itself). Both momentum
+    components use the same edge product, so it is computed once per pair."""
+    return edge_product(Ps[a], Ps[c], a, c, grid)
 
 
 def convection_all(Ps, grid: Grid):
