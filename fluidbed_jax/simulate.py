@@ -259,12 +259,17 @@ def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
 
 
 def _check_restart_compatible(cfg: Config, stored: dict) -> None:
+    """Refuse a restart whose config differs from the run file's in a key that shapes the run.
+
+    A key the run file does not record (it was added to the schema after the file was written) is
+    compared with its schema default: a new key's default is the behaviour of the code before it."""
     new = cfg.to_dict()
+    defaults = Config().to_dict()
     for sec, vals in new.items():
         for key, val in vals.items():
             if (sec, key) in _RESTART_FREE_KEYS:
                 continue
-            old = stored.get(sec, {}).get(key)
+            old = stored.get(sec, {}).get(key, defaults[sec][key])
             if old != val:
                 raise io.RunFileError(
                     f"--restart: {sec}.{key} = {val!r} in the config but {old!r} in the run file; "

@@ -161,3 +161,28 @@ def test_float64_config_runs_in_float64_without_x64_preset(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, env={**__import__("os").environ, "JAX_ENABLE_X64": "0"})
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "float64"
+
+
+def test_run_file_of_an_earlier_format_restarts(tmp_path):
+    """``tests/data/run_format0_bed.h5`` was written by the code before ``run.model`` and the
+    CFD-DEM model existed (20 steps of a 3-sphere bed, float64). Continued by today's code to 40
+    steps, it equals today's uninterrupted 40-step run bitwise: its config keys and checkpoint
+    names are still understood, a key it lacks takes its default."""
+    import shutil
+    from pathlib import Path
+
+    src = Path(__file__).parent / "data" / "run_format0_bed.h5"
+    with fb.open_run(src) as ds:
+        stored = fb.run_config(ds)
+    assert "model" not in stored["run"]  # really the earlier format
+    stored["run"]["steps"] = 40
+    cfg = fb.load_config(stored)
+    shutil.copy(src, tmp_path / "old.h5")
+    cont = fb.run(cfg, restart=tmp_path / "old.h5")
+    assert cont["final_step"] == 40
+    fb.run(cfg, tmp_path / "new.h5")
+    a, _ = read_checkpoint(tmp_path / "new.h5")
+    b, _ = read_checkpoint(tmp_path / "old.h5")
+    assert set(a) == set(b)
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
