@@ -33,6 +33,54 @@ INFLOW = "inflow"
 OUTFLOW = "outflow"
 BC_KINDS = (PERIODIC, WALL, INFLOW, OUTFLOW)
 
+
+
+@dataclasses.dataclass(frozen=True)
+class BoundaryKind:
+    """What one boundary kind means to each part of the code: the one table they all read.
+
+    Attributes:
+        name: the kind, as written in configs.
+        pressure_end: end condition of the pressure Poisson operator along the face's axis:
+            ``"neumann"`` (no flux through the face) or ``"dirichlet_face"`` (p = 0 on the face).
+        tangential_end: end condition of the viscous operator for the velocity tangential to the
+            face: ``"dirichlet_face"`` (no slip) or ``"neumann"`` (zero normal gradient).
+        tangential_mirror: sign of the ghost image of a tangential velocity (and of any
+            cell-centred vector component) about the face: -1 no slip, +1 zero gradient.
+        scalar_mirror: sign of the ghost image of a cell-centred scalar (pressure) about the face:
+            +1 zero gradient, -1 zero value.
+        normal_prescribed: the face's own normal velocity is set by the condition (0 at a wall,
+            the inflow velocity at the distributor); ghost faces mirror ``2 u_b - u_k``. False:
+            the normal velocity is extrapolated (ghost ``u_k``).
+        particle_face: what a sphere meets there: ``"wall"`` (a contact plane), ``"open"`` (it
+            leaves the domain) or ``"periodic"``.
+    """
+
+    name: str
+    pressure_end: str
+    tangential_end: str
+    tangential_mirror: float
+    scalar_mirror: float
+    normal_prescribed: bool
+    particle_face: str
+
+
+BOUNDARY_KINDS = {
+    PERIODIC: BoundaryKind(PERIODIC, "periodic", "periodic", 1.0, 1.0, False, "periodic"),
+    WALL: BoundaryKind(WALL, "neumann", "dirichlet_face", -1.0, 1.0, True, "wall"),
+    INFLOW: BoundaryKind(INFLOW, "neumann", "dirichlet_face", -1.0, 1.0, True, "wall"),
+    OUTFLOW: BoundaryKind(OUTFLOW, "dirichlet_face", "neumann", 1.0, -1.0, False, "open"),
+}
+
+
+def boundary(kind: str) -> BoundaryKind:
+    """The :class:`BoundaryKind` of a kind name (``ValueError`` naming the allowed kinds)."""
+    try:
+        return BOUNDARY_KINDS[kind]
+    except KeyError:
+        raise ValueError(f"unknown boundary kind {kind!r}; allowed: {', '.join(BC_KINDS)}") from None
+
+
 AXES = ("x", "y", "z")
 FACE_NAMES = ("x_lo", "x_hi", "y_lo", "y_hi", "z_lo", "z_hi")
 

@@ -147,6 +147,27 @@ def append_snapshot(path: Path, time: float, step: int, vel, p, particles: dict 
         _append(f, SNAPSHOT_DIM, vals)
 
 
+# Checkpoint field names are the state pytree's key paths joined by "_" (``fluid_vel_0``,
+# ``particles_pos``, ``force``). Renaming a state field renames its checkpoint field, so each file
+# records its CHECKPOINT_FORMAT and CHECKPOINT_RENAMES[k] maps the names of format k to those of
+# format k + 1: a rename in the code bumps the format and adds its old -> new names here, and
+# every earlier file still restarts. Files without the attribute are format 0.
+CHECKPOINT_FORMAT = 1
+CHECKPOINT_RENAMES: dict[int, dict[str, str]] = {
+    0: {},  # format 1 only starts recording the format; the names are those of format 0
+}
+
+
+def upgrade_checkpoint(arrays: dict, fmt: int) -> dict:
+    """Checkpoint ``arrays`` of format ``fmt`` under today's names (:data:`CHECKPOINT_RENAMES`)."""
+    if fmt > CHECKPOINT_FORMAT:
+        raise RunFileError(f"checkpoint format {fmt} is newer than this fluidbed_jax's ({CHECKPOINT_FORMAT}): upgrade fluidbed_jax")
+    for k in range(fmt, CHECKPOINT_FORMAT):
+        renames = CHECKPOINT_RENAMES[k]
+        arrays = {renames.get(name, name): a for name, a in arrays.items()}
+    return arrays
+
+
 def write_checkpoint(path: Path, arrays: dict, attrs: dict | None = None) -> None:
     """Overwrite the ``checkpoint`` group with ``name -> array`` (and string ``attrs``).
 
@@ -179,6 +200,7 @@ def write_checkpoint(path: Path, arrays: dict, attrs: dict | None = None) -> Non
                 g.variables[name][...] = arr
             for k, v in (attrs or {}).items():
                 g.attrs[k] = v
+            g.attrs["checkpoint_format"] = CHECKPOINT_FORMAT
         finally:
             f.close()
 
@@ -198,6 +220,14 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
             attrs = {k: g.attrs[k] for k in g.attrs}
     except (OSError, KeyError) as exc:
         raise RunFileError(f"restart file {str(path)!r}: not a fluidbed run file ({exc})") from None
+    try:
+        fmt = int(np.asarray(attrs.pop("checkpoint_format", 0)).reshape(-1)[0])
+    except (TypeError, ValueError, IndexError):
+        raise RunFileError(f"restart file {str(path)!r}: checkpoint_format {attrs['checkpoint_format']!r} is not an integer") from None
+    try:
+        arrays = upgrade_checkpoint(arrays, fmt)
+    except RunFileError as exc:
+        raise RunFileError(f"restart file {str(path)!r}: {exc}") from None
     if with_attrs:
         return arrays, config, attrs
     return arrays, config

@@ -43,7 +43,7 @@ def test_run_writes_schema(tmp_path, cfg):
 
 
 def test_restart_matches_uninterrupted_run(tmp_path, cfg):
-    full = fb.run(cfg, tmp_path / "full.h5")
+    fb.run(cfg, tmp_path / "full.h5")
     half = fb.run(cfg.replace({"run.steps": 20}), tmp_path / "half.h5")
     assert half["final_step"] == 20
     cont = fb.run(cfg, restart=tmp_path / "half.h5")
@@ -186,3 +186,26 @@ def test_run_file_of_an_earlier_format_restarts(tmp_path):
     assert set(a) == set(b)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_checkpoint_names_are_versioned(tmp_path, cfg, monkeypatch):
+    """A field renamed in a later format is found under its new name in an older file, and a file
+    of a format newer than the code's is refused by name."""
+    import h5py
+
+    from fluidbed_jax import io
+
+    fb.run(cfg.replace({"run.steps": 10}), tmp_path / "c.h5")
+    arrays, _ = read_checkpoint(tmp_path / "c.h5")
+    with h5py.File(tmp_path / "c.h5", "a") as f:
+        assert np.asarray(f["checkpoint"].attrs["checkpoint_format"]).reshape(-1)[0] == io.CHECKPOINT_FORMAT
+        f["checkpoint"].attrs["checkpoint_format"] = 0
+    old = sorted(arrays)[0]
+    monkeypatch.setattr(io, "CHECKPOINT_RENAMES", {0: {old: "renamed_field"}})
+    renamed, _ = read_checkpoint(tmp_path / "c.h5")
+    assert old not in renamed and set(renamed) == set(arrays) - {old} | {"renamed_field"}
+    np.testing.assert_array_equal(renamed["renamed_field"], arrays[old])
+    with h5py.File(tmp_path / "c.h5", "a") as f:
+        f["checkpoint"].attrs["checkpoint_format"] = io.CHECKPOINT_FORMAT + 1
+    with pytest.raises(io.RunFileError, match="newer than this fluidbed_jax"):
+        read_checkpoint(tmp_path / "c.h5")

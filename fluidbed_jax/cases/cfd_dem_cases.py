@@ -200,9 +200,7 @@ def settling_cfddem(closure="beetstra", time=0.5, dt=1e-5, precision="float64"):
         s = jax.lax.fori_loop(0, per_out, lambda i, t: step(t, p), s)
         return s, s.particles.vel[0, 2]
 
-    t0 = _time.perf_counter()
-    chunk.lower(state, params).compile()
-    compile_s = _time.perf_counter() - t0
+    chunk.lower(state, params).compile()  # compile outside the timed loop
     t0 = _time.perf_counter()
     vz, ts = [], []
     for k in range(n_out):

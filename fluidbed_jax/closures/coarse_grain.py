@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..grid import Grid
+from ..safemath import safe_acos as _safe_acos, safe_asin as _safe_asin, safe_hypot as _safe_hypot, safe_ratio_positive, safe_sqrt as _safe_sqrt
 
 __all__ = [
     "cell_gradient",
@@ -87,15 +88,8 @@ def _quad_rule(n: int):
 _T, _WT = _quad_rule(_QUAD_POINTS)
 
 
-def _safe_sqrt(x):
-    pos = x > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
-def _safe_asin(x):
-    """``arcsin`` clipped to [-1, 1], with a finite gradient at and beyond ``|x| = 1``."""
-    inner = jnp.abs(x) < 1.0
-    return jnp.where(inner, jnp.arcsin(jnp.where(inner, x, 0.0)), jnp.sign(x) * (0.5 * np.pi))
 
 
 def _half_chord_integral(x, s, r):
@@ -134,15 +128,8 @@ def _disc_quadrant_area(a, b, r):
     return (1.0 + sgn) * left + b * (jhi + w) - sgn * inner
 
 
-def _safe_acos(d):
-    ok = d < 1.0
-    return jnp.where(ok, jnp.arccos(jnp.where(ok, d, 0.0)), 0.0)
 
 
-def _safe_hypot(a, b):
-    sq = a * a + b * b
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
 def _octant_column(a, b, c):
@@ -520,8 +507,7 @@ def fluid_average(field, solid_fraction, fine: Grid, coarse: Grid):
     num = _coarse_sum(w * field, fine, coarse)
     den = _coarse_sum(wgt, fine, coarse)
     den = den.reshape(den.shape + (1,) * (field.ndim - 3))
-    ok = den > 0
-    return jnp.where(ok, num / jnp.where(ok, den, 1.0), 0.0)
+    return safe_ratio_positive(num, den)
 
 
 @partial(jax.jit, static_argnames=("fine", "coarse"))

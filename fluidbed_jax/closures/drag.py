@@ -60,6 +60,8 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
+from ..safemath import safe_norm as _norm
+
 __all__ = [
     "CLOSURES",
     "beetstra",
@@ -207,11 +209,6 @@ def get_closure(closure) -> Callable:
         raise ValueError(f"unknown drag closure {closure!r}; known: {sorted(CLOSURES)}") from None
 
 
-def _norm(v):
-    """|v| over the last axis with a finite gradient at v = 0."""
-    sq = jnp.sum(v * v, axis=-1)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
 def reynolds(porosity, slip_speed, diameter, density, viscosity):

@@ -27,7 +27,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..grid import FACE_NAMES, INFLOW, OUTFLOW, PERIODIC, WALL, Grid
+from ..grid import FACE_NAMES, INFLOW, OUTFLOW, WALL, Grid, boundary
 
 
 def take(x, axis, start, stop):
@@ -77,8 +77,12 @@ def _interior(x):
     return x[1:-1, 1:-1, 1:-1]
 
 
-_TANGENTIAL_SIGN = {WALL: -1.0, INFLOW: -1.0, OUTFLOW: 1.0, PERIODIC: 1.0}
-_SCALAR_SIGN = {WALL: 1.0, INFLOW: 1.0, OUTFLOW: -1.0, PERIODIC: 1.0}
+def _tangential_sign(kind: str) -> float:
+    return boundary(kind).tangential_mirror
+
+
+def _scalar_sign(kind: str) -> float:
+    return boundary(kind).scalar_mirror
 
 
 def pad_velocity(u, c: int, grid: Grid):
@@ -88,13 +92,13 @@ def pad_velocity(u, c: int, grid: Grid):
         lo, hi = grid.bc[a]
         # Along the component's own bounded axis the ghosts lie beside boundary faces, whose values
         # the BC sets: the stencils' results there are discarded, so the ghost value is irrelevant.
-        signs.append((1.0, 1.0) if a == c else (_TANGENTIAL_SIGN[lo], _TANGENTIAL_SIGN[hi]))
+        signs.append((1.0, 1.0) if a == c else (_tangential_sign(lo), _tangential_sign(hi)))
     return _pad(u, signs, grid)
 
 
 def pad_scalar(p, grid: Grid):
     """Pad a cell-centred pressure-like field: Neumann at walls/inflow, zero at outflow faces."""
-    return _pad(p, [(_SCALAR_SIGN[lo], _SCALAR_SIGN[hi]) for lo, hi in grid.bc], grid)
+    return _pad(p, [(_scalar_sign(lo), _scalar_sign(hi)) for lo, hi in grid.bc], grid)
 
 
 def _inner(x, keep: int, start: int, stop: int):
@@ -138,8 +142,8 @@ def gradient(p, c: int, grid: Grid):
         left = jnp.where(face == 0, take(p, c, n - 1, n), shifted(1, -1))
     else:  # faces 0 .. n
         lo_kind, hi_kind = grid.bc[c]
-        right = jnp.where(face == n, _SCALAR_SIGN[hi_kind] * take(p, c, n - 1, n), shifted(0, 1))
-        left = jnp.where(face == 0, _SCALAR_SIGN[lo_kind] * take(p, c, 0, 1), shifted(1, 0))
+        right = jnp.where(face == n, _scalar_sign(hi_kind) * take(p, c, n - 1, n), shifted(0, 1))
+        left = jnp.where(face == 0, _scalar_sign(lo_kind) * take(p, c, 0, 1), shifted(1, 0))
     return (right - left) / grid.spacing[c]
 
 

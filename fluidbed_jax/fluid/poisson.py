@@ -35,7 +35,7 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid
+from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid, boundary
 
 NEUMANN = "neumann"
 DIRICHLET_FACE = "dirichlet_face"
@@ -66,8 +66,12 @@ def line_matrix(n: int, lo: str, hi: str, h: float) -> np.ndarray:
     return A / (h * h)
 
 
-_PRESSURE_END = {WALL: NEUMANN, INFLOW: NEUMANN, OUTFLOW: DIRICHLET_FACE}
-_TANGENTIAL_END = {WALL: DIRICHLET_FACE, INFLOW: DIRICHLET_FACE, OUTFLOW: NEUMANN}
+def _pressure_end(kind: str) -> str:
+    return boundary(kind).pressure_end
+
+
+def _tangential_end(kind: str) -> str:
+    return boundary(kind).tangential_end
 
 
 def pressure_line_matrices(grid: Grid) -> list[np.ndarray]:
@@ -77,7 +81,7 @@ def pressure_line_matrices(grid: Grid) -> list[np.ndarray]:
         if lo == PERIODIC:
             mats.append(line_matrix(grid.shape[a], PERIODIC, PERIODIC, grid.spacing[a]))
         else:
-            mats.append(line_matrix(grid.shape[a], _PRESSURE_END[lo], _PRESSURE_END[hi], grid.spacing[a]))
+            mats.append(line_matrix(grid.shape[a], _pressure_end(lo), _pressure_end(hi), grid.spacing[a]))
     return mats
 
 
@@ -92,7 +96,7 @@ def velocity_line_matrices(grid: Grid, c: int) -> list[np.ndarray]:
         elif a == c:
             mats.append(line_matrix(grid.shape[a] + 1, DIRICHLET_POINT, DIRICHLET_POINT, h))
         else:
-            mats.append(line_matrix(grid.shape[a], _TANGENTIAL_END[lo], _TANGENTIAL_END[hi], h))
+            mats.append(line_matrix(grid.shape[a], _tangential_end(lo), _tangential_end(hi), h))
     return mats
 
 

@@ -18,12 +18,9 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ..safemath import safe_sqrt as _safe_sqrt
 
-def _safe_sqrt(x):
-    # double where: the unselected branch of jnp.where still has its gradient evaluated, and
-    # d sqrt(x)/dx is infinite at 0, so feed it a harmless 1 there (jax_md.util.safe_mask pattern)
-    ok = x > 0.0
-    return jnp.where(ok, jnp.sqrt(jnp.where(ok, x, 1.0)), 0.0)
+
 
 
 def roma3(r):

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from .._fusion import materialised
-from ..grid import OUTFLOW, Grid
+from ..grid import Grid, boundary
 from .kernels import kernel as _kernel
 
 
@@ -115,7 +115,7 @@ def _outer(w):
 
 def _mirror_sign(kind: str) -> float:
     """Odd reflection (no-slip: wall, inflow plate) or even (outflow: zero normal gradient)."""
-    return 1.0 if kind == OUTFLOW else -1.0
+    return boundary(kind).tangential_mirror
 
 
 def _ghosts(field, a: int, c: int, grid: Grid, width: int):
@@ -135,8 +135,8 @@ def _ghosts(field, a: int, c: int, grid: Grid, width: int):
         hi = _mirror_sign(hi_kind) * rev(take(n - width, n))
         return lo, hi
     lo_in, hi_in = rev(take(1, width + 1)), rev(take(n - 1 - width, n - 1))
-    lo = lo_in if lo_kind == OUTFLOW else 2.0 * take(0, 1) - lo_in
-    hi = hi_in if hi_kind == OUTFLOW else 2.0 * take(n - 1, n) - hi_in
+    lo = 2.0 * take(0, 1) - lo_in if boundary(lo_kind).normal_prescribed else lo_in
+    hi = 2.0 * take(n - 1, n) - hi_in if boundary(hi_kind).normal_prescribed else hi_in
     return lo, hi
 
 

@@ -1,21 +1,10 @@
-"""Small differentiable helpers (jax_md/util.py style double-``where`` forms)."""
+"""Vector helpers of the particle code: minimum image, explicit 3-component forms (structure of arrays)."""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-
-def safe_norm(x, axis=-1, keepdims=False):
-    """Euclidean norm whose gradient is 0 (not NaN) at ``x = 0``."""
-    s = jnp.sum(x * x, axis=axis, keepdims=keepdims)
-    pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
-
-
-def safe_divide(a, b):
-    """``a / b`` with 0 where ``b == 0`` and finite gradients there."""
-    nz = b != 0
-    return jnp.where(nz, a / jnp.where(nz, b, 1.0), 0.0)
+from ..safemath import safe_divide, safe_norm, safe_sqrt  # noqa: F401  (re-exported for the particle modules)
 
 
 def minimum_image(d, box, periodic):
@@ -52,9 +41,7 @@ def cross3(a, b):
 
 def norm3(a):
     """Safe Euclidean norm of a 3-vector (gradient 0 at 0)."""
-    s = dot3(a, a)
-    pos = s > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
+    return safe_sqrt(dot3(a, a))
 
 
 def gathered_distance2(pos, idx, box, periodic):

@@ -21,6 +21,8 @@ import math
 import equinox as eqx
 import jax.numpy as jnp
 
+from ..grid import boundary
+
 WALL = "wall"
 PERIODIC = "periodic"
 OPEN = "open"
@@ -48,11 +50,7 @@ def wall_faces(faces) -> tuple:
 def faces_from_bc(bc):
     """Map the fluid grid's per-face kinds (``periodic/wall/inflow/outflow``) to contact faces:
     inflow (the distributor plate) and wall -> ``"wall"``, outflow -> ``"open"``."""
-    table = {"periodic": PERIODIC, "wall": WALL, "inflow": WALL, "outflow": OPEN}
-    try:
-        return tuple((table[lo], table[hi]) for lo, hi in bc)
-    except KeyError as exc:
-        raise ValueError(f"unknown boundary kind {exc.args[0]!r}; allowed: {sorted(table)}") from None
+    return tuple((boundary(lo).particle_face, boundary(hi).particle_face) for lo, hi in bc)
 
 
 @dataclasses.dataclass(frozen=True)
