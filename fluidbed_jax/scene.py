@@ -4,18 +4,22 @@ The Scene is frozen and hashable: it decides shapes and code paths at trace time
 cache key of compiled steps (:func:`fluidbed_jax.simulate.compiled_chunk`). Physical numbers live in
 parameter pytrees of arrays, so a sweep over them reuses the compiled step.
 
-"Skip what a scene doesn't need" is decided here, once:
+"Skip what a scene doesn't need" is decided here, once. Each scene kind is a :class:`Model` of the
+registry :data:`MODELS` (state and params pytrees, ``init``, ``step``, diagnostics); the driver,
+restart and CLI look the model up instead of switching on names:
 
-============================  =====================  ======================  =================
-scene                          state                  params                  step
-============================  =====================  ======================  =================
-fluid only                     ``FluidState``         ``FluidParams``         fluid step
-fixed / prescribed spheres     ``IBState``            ``IBParams``            fluid + IB (stencils
-                                                                              precomputed if fixed)
-free spheres                   ``BedState``           ``BedParams``           fluid + IB + Newton–
-                                                                              Euler + collisions
-no fluid (granular only)       ``ParticleState``      ``ParticleParams``      collisions only
-============================  =====================  ======================  =================
+=============  ============================  ==================  ================  ======================
+kind           scene                          state               params            step
+=============  ============================  ==================  ================  ======================
+``fluid``      fluid only                     ``FluidState``      ``FluidParams``   fluid step
+``ib``         fixed / prescribed spheres     ``IBState``         ``IBParams``      fluid + IB (stencils
+                                                                                    precomputed if fixed)
+``bed``        free spheres                   ``BedState``        ``BedParams``     fluid + IB + Newton–
+                                                                                    Euler + collisions
+``granular``   no fluid                       ``GranularState``   ``GranularParams``  collisions only
+``cfd-dem``    unresolved (closure drag)      ``CFDDEMState``     ``CFDDEMParams``  volume-averaged gas +
+                                                                                    closure + collisions
+=============  ============================  ==================  ================  ======================
 
 One sphere, or ``collisions.search = "none"``, compiles no neighbour search.
 """
@@ -26,6 +30,7 @@ import json
 
 import dataclasses
 from pathlib import Path
+from typing import Callable
 
 import equinox as eqx
 import jax
@@ -35,7 +40,7 @@ import numpy as np
 from .config import Config, ConfigError
 from .cfd_dem import CFDDEMParams, CFDDEMScene, CFDDEMState, make_cfd_dem_step
 from .cfd_dem import init_state as init_cfd_dem_state
-from .coupled import BedParams, init_bed_state, make_bed_step
+from .coupled import BedParams, BedState, init_bed_state, make_bed_step
 from .fluid.operators import apply_velocity_bc
 from .fluid.poisson import default_poisson_method
 from .fluid.step import FluidParams, FluidState, make_fluid_step, zero_state
@@ -297,18 +302,7 @@ class GranularParams(eqx.Module):
     dt: jnp.ndarray = eqx.field(converter=jnp.asarray)
 
 
-def make_step(scene: Scene):
-    """The pure step ``(state, params) -> state`` of a scene."""
-    g, dt = scene.grid, scene.dtype
-    kw = dict(viscous=scene.viscous, poisson=scene.poisson, mean_flow_axes=scene.mean_flow_axes)
-    if scene.kind == "fluid":
-        return make_fluid_step(g, dt, **kw)
-    if scene.kind == "ib":
-        return make_ib_step(g, dt, scene.ib, **kw)
-    if scene.kind == "cfd-dem":
-        return make_cfd_dem_step(scene.cfd_dem)
-    if scene.kind == "bed":
-        return make_bed_step(g, dt, scene.ib, scene.particles, hold_particle_mean=scene.hold_particle_mean, **kw)
+def _granular_step(scene: Scene):
     advance = make_advance(scene.particles)
 
     def granular(state: GranularState, params: GranularParams) -> GranularState:
@@ -320,23 +314,26 @@ def make_step(scene: Scene):
     return granular
 
 
+def make_step(scene: Scene):
+    """The pure step ``(state, params) -> state`` of a scene (its model's, :data:`MODELS`)."""
+    return model_of(scene).make_step(scene)
+
+
+def _model_of_state(state) -> "Model":
+    model = _BY_STATE_TYPE.get(type(state))
+    if model is None:
+        raise TypeError(f"{type(state).__name__} is not the state of a registered model ({', '.join(MODELS)})")
+    return model
+
+
 def fluid_of(state):
-    """The :class:`FluidState` inside any scene's state (``None`` for granular scenes)."""
-    if isinstance(state, FluidState):
-        return state
-    if isinstance(state, CFDDEMState):
-        return state.gas
-    return getattr(state, "fluid", None)
+    """The :class:`FluidState` inside any model's state (``None`` for granular scenes)."""
+    return _model_of_state(state).fluid(state)
 
 
 def particles_of(state):
     """``(pos, vel, omega)`` of the spheres of a state, or ``None``."""
-    if isinstance(state, IBState):
-        return state.spheres.pos, state.spheres.vel, state.spheres.omega
-    ps = getattr(state, "particles", None)
-    if ps is None:
-        return None
-    return ps.pos, ps.vel, ps.omega
+    return _model_of_state(state).particles(state)
 
 
 def clock(state):
@@ -371,17 +368,8 @@ def particle_params_from_config(cfg: Config, dtype) -> ParticleParams:
 
 
 def params_from_config(cfg: Config, scene: Scene):
-    dt = scene.dtype
-    if scene.kind == "fluid":
-        return fluid_params_from_config(cfg, dt)
-    if scene.kind == "ib":
-        return IBParams(fluid=fluid_params_from_config(cfg, dt), radius=jnp.asarray(cfg.particles.diameter / 2, dt))
-    if scene.kind == "bed":
-        return BedParams(fluid=fluid_params_from_config(cfg, dt), particles=particle_params_from_config(cfg, dt))
-    if scene.kind == "cfd-dem":
-        return CFDDEMParams(fluid=fluid_params_from_config(cfg, dt), particles=particle_params_from_config(cfg, dt),
-                            drag_scale=jnp.asarray(cfg.cfd_dem.drag_scale, dt))
-    return GranularParams(particles=particle_params_from_config(cfg, dt), dt=jnp.asarray(cfg.run.dt, dt))
+    """The parameter pytree of a scene's model, from the config (array leaves: differentiable)."""
+    return model_of(scene).params(cfg, scene)
 
 
 def taylor_green_fields(grid: Grid, amplitude: float = 1.0):
@@ -411,21 +399,129 @@ def initial_fluid_state(cfg: Config, scene: Scene) -> FluidState:
 
 def initial_state(cfg: Config, scene: Scene, positions=None):
     """The initial state of a scene (``positions`` (N, 3) overrides ``particles.init``)."""
-    dt = scene.dtype
-    if scene.kind == "fluid":
-        return initial_fluid_state(cfg, scene)
+    return model_of(scene).init(cfg, scene, positions)
+
+
+def _start_particles(cfg: Config, scene: Scene, positions):
     if positions is None:
         positions = initial_positions(cfg)
-    pos = jnp.asarray(positions, dt)
-    vel0 = jnp.broadcast_to(jnp.asarray(cfg.particles.velocity, dt), pos.shape)
-    if scene.kind == "ib":
-        sph = Spheres(pos=pos, vel=vel0, omega=jnp.zeros_like(pos))
-        return init_ib_state(initial_fluid_state(cfg, scene), sph, scene.ib, scene.grid, jnp.asarray(cfg.particles.diameter / 2, dt))
-    ps = init_state(scene.particles, pos, vel0, dtype=dt)
-    if scene.kind == "cfd-dem":
-        st = init_cfd_dem_state(ps, scene.cfd_dem, cfg.particles.diameter / 2)
-        fl = initial_fluid_state(cfg, scene)  # the inflow faces of a gas at rest (superficial over eps there)
-        return dataclasses.replace(st, gas=dataclasses.replace(st.gas, vel=fl.vel))
-    if scene.kind == "bed":
-        return init_bed_state(initial_fluid_state(cfg, scene), ps)
-    return GranularState(particles=ps, time=jnp.zeros((), dt), step=jnp.zeros((), jnp.int32))
+    pos = jnp.asarray(positions, scene.dtype)
+    vel0 = jnp.broadcast_to(jnp.asarray(cfg.particles.velocity, scene.dtype), pos.shape)
+    return pos, vel0
+
+
+def _init_ib(cfg, scene, positions):
+    pos, vel0 = _start_particles(cfg, scene, positions)
+    sph = Spheres(pos=pos, vel=vel0, omega=jnp.zeros_like(pos))
+    return init_ib_state(initial_fluid_state(cfg, scene), sph, scene.ib, scene.grid, jnp.asarray(cfg.particles.diameter / 2, scene.dtype))
+
+
+def _init_bed(cfg, scene, positions):
+    pos, vel0 = _start_particles(cfg, scene, positions)
+    return init_bed_state(initial_fluid_state(cfg, scene), init_state(scene.particles, pos, vel0, dtype=scene.dtype))
+
+
+def _init_cfd_dem(cfg, scene, positions):
+    pos, vel0 = _start_particles(cfg, scene, positions)
+    st = init_cfd_dem_state(init_state(scene.particles, pos, vel0, dtype=scene.dtype), scene.cfd_dem, cfg.particles.diameter / 2)
+    fl = initial_fluid_state(cfg, scene)  # the inflow faces of a gas at rest (superficial over eps there)
+    return dataclasses.replace(st, gas=dataclasses.replace(st.gas, vel=fl.vel))
+
+
+def _init_granular(cfg, scene, positions):
+    pos, vel0 = _start_particles(cfg, scene, positions)
+    ps = init_state(scene.particles, pos, vel0, dtype=scene.dtype)
+    return GranularState(particles=ps, time=jnp.zeros((), scene.dtype), step=jnp.zeros((), jnp.int32))
+
+
+def _fluid_kw(scene: Scene) -> dict:
+    return dict(viscous=scene.viscous, poisson=scene.poisson, mean_flow_axes=scene.mean_flow_axes)
+
+
+def _sphere_triple(ps):
+    return ps.pos, ps.vel, ps.omega
+
+
+# ---------------------------------------------------------------------------------------------
+# The models
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """One model of the gas–solid system: what a scene of this kind steps, starts from and reports.
+
+    The driver (:mod:`fluidbed_jax.simulate`), restart and the CLI ask the scene's model for these
+    instead of switching on names; a new model is one more entry of :data:`MODELS`.
+
+    Attributes:
+        name: the scene kind (``Scene.kind``).
+        state: the model's state pytree class.
+        make_step: ``scene -> step(state, params) -> state``, pure and jit-able.
+        params: ``(cfg, scene) -> params`` pytree (physical numbers as array leaves).
+        init: ``(cfg, scene, positions or None) -> state``.
+        fluid: ``state -> FluidState`` or ``None`` (the gas, resolved or volume-averaged).
+        particles: ``state -> (pos, vel, omega)`` of the spheres, or ``None``.
+        positions_field: the checkpoint field holding the sphere centres (they decide the
+            capacities of a restarted scene), or ``None``.
+        diagnostics: which groups of :mod:`fluidbed_jax.simulate` diagnostics the model has:
+            ``"fluid"``, ``"particles"``, ``"bed"``.
+    """
+
+    name: str
+    state: type
+    make_step: Callable
+    params: Callable
+    init: Callable
+    fluid: Callable
+    particles: Callable
+    positions_field: str | None
+    diagnostics: tuple[str, ...]
+
+
+MODELS: dict[str, Model] = {
+    m.name: m
+    for m in (
+        Model(
+            "fluid", FluidState,
+            lambda sc: make_fluid_step(sc.grid, sc.dtype, **_fluid_kw(sc)),
+            lambda cfg, sc: fluid_params_from_config(cfg, sc.dtype),
+            lambda cfg, sc, positions: initial_fluid_state(cfg, sc),
+            lambda st: st, lambda st: None, None, ("fluid",),
+        ),
+        Model(
+            "ib", IBState,
+            lambda sc: make_ib_step(sc.grid, sc.dtype, sc.ib, **_fluid_kw(sc)),
+            lambda cfg, sc: IBParams(fluid=fluid_params_from_config(cfg, sc.dtype), radius=jnp.asarray(cfg.particles.diameter / 2, sc.dtype)),
+            _init_ib,
+            lambda st: st.fluid, lambda st: _sphere_triple(st.spheres), "spheres_pos", ("fluid", "particles"),
+        ),
+        Model(
+            "bed", BedState,
+            lambda sc: make_bed_step(sc.grid, sc.dtype, sc.ib, sc.particles, hold_particle_mean=sc.hold_particle_mean, **_fluid_kw(sc)),
+            lambda cfg, sc: BedParams(fluid=fluid_params_from_config(cfg, sc.dtype), particles=particle_params_from_config(cfg, sc.dtype)),
+            _init_bed,
+            lambda st: st.fluid, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed"),
+        ),
+        Model(
+            "cfd-dem", CFDDEMState,
+            lambda sc: make_cfd_dem_step(sc.cfd_dem),
+            lambda cfg, sc: CFDDEMParams(fluid=fluid_params_from_config(cfg, sc.dtype), particles=particle_params_from_config(cfg, sc.dtype),
+                                         drag_scale=jnp.asarray(cfg.cfd_dem.drag_scale, sc.dtype)),
+            _init_cfd_dem,
+            lambda st: st.gas, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed"),
+        ),
+        Model(
+            "granular", GranularState,
+            _granular_step,
+            lambda cfg, sc: GranularParams(particles=particle_params_from_config(cfg, sc.dtype), dt=jnp.asarray(cfg.run.dt, sc.dtype)),
+            _init_granular,
+            lambda st: None, lambda st: _sphere_triple(st.particles), "particles_pos", ("particles",),
+        ),
+    )
+}
+_BY_STATE_TYPE = {m.state: m for m in MODELS.values()}
+
+
+def model_of(scene: Scene) -> Model:
+    """The :class:`Model` that steps a scene."""
+    return MODELS[scene.kind]

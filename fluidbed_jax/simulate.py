@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import io
+from .driver import final
 from .config import CFL_CEILING, Config, load_config
 from .cfd_dem import CFDDEMState
 from .coupled import BedState
@@ -32,7 +33,7 @@ from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
 from .particles import did_escape, did_overflow, faces_from_bc, overflow_reasons, reallocate
 from .particles.state import wall_faces
-from .scene import Scene, particle_faces, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
+from .scene import Scene, model_of, particle_faces, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
     "max_divergence",
@@ -53,12 +54,7 @@ class SimulationError(RuntimeError):
 @functools.lru_cache(maxsize=64)
 def compiled_chunk(scene: Scene, n: int):
     """jit-compiled ``(state, params) -> state`` advancing ``n`` steps (static)."""
-    step = make_step(scene)
-
-    def chunk(state, params):
-        return jax.lax.scan(lambda s, _: (step(s, params), None), state, None, length=n)[0]
-
-    return jax.jit(chunk)
+    return jax.jit(final(make_step(scene), n))
 
 
 @functools.lru_cache(maxsize=64)
@@ -80,12 +76,8 @@ BED_DIAGNOSTICS = ("pressure_drop",)
 
 
 def diagnostic_names(scene: Scene) -> tuple:
-    names = DIAGNOSTICS if scene.fluid else ()
-    if scene.kind != "fluid":
-        names = names + PARTICLE_DIAGNOSTICS
-    if scene.kind in ("bed", "cfd-dem"):
-        names = names + BED_DIAGNOSTICS
-    return names
+    groups = {"fluid": DIAGNOSTICS, "particles": PARTICLE_DIAGNOSTICS, "bed": BED_DIAGNOSTICS}
+    return sum((groups[g] for g in model_of(scene).diagnostics), ())
 
 
 def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid) -> dict:
@@ -504,10 +496,9 @@ def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
 
 
 def _template(cfg: Config, scene: Scene, arrays: dict):
-    pos = np.asarray(arrays["particles_pos"]) if "particles_pos" in arrays else None
-    if pos is None and scene.kind == "ib":
-        pos = np.asarray(arrays["spheres_pos"])
-    return initial_state(cfg, scene, positions=pos) if scene.kind != "fluid" else initial_state(cfg, scene)
+    field = model_of(scene).positions_field
+    pos = np.asarray(arrays[field]) if field is not None and field in arrays else None
+    return initial_state(cfg, scene, positions=pos)
 
 
 def advance(scene: Scene, state, params, steps: int, chunk: int = 100):

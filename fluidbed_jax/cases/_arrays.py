@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..driver import rollout
 from ..fluid.step import FluidParams, zero_state
 from ..grid import PERIODIC, Grid
 from ..ib import IBParams, IBScene, MarkerLayout, Spheres, auto_marker_count, init_ib_state, make_ib_step
@@ -25,14 +26,10 @@ from ..ib import IBParams, IBScene, MarkerLayout, Spheres, auto_marker_count, in
 def _chunk(grid, dtype_name, scene, viscous, n):
     dtype = jnp.dtype(dtype_name)
     step = make_ib_step(grid, dtype, scene, viscous=viscous, poisson="fft", mean_flow_axes=(0,))
+    run = rollout(step, n, lambda s: jnp.mean(s.force[:, 0]))
 
     def chunk(state, params):
-        def body(s, _):
-            s = step(s, params)
-            return s, s.force[:, 0]
-
-        state, fx = jax.lax.scan(body, state, None, length=n)
-        return state, jnp.mean(fx, axis=1)
+        return run(state, params)
 
     return jax.jit(chunk)
 

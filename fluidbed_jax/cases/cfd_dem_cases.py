@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..closures.drag import CLOSURES, get_closure
+from ..driver import final
 from ..fluid.step import FluidParams
 from ..grid import Grid
 from ..particles import ParticleParams, init_state, particle_scene
@@ -95,7 +96,7 @@ def _packed_bed_setup(porosity, closure, precision):
     fp, pp = _params(dtype, 1e-5, 0.1)
     step = cd.make_cfd_dem_step(scene)
     t0 = _time.perf_counter()
-    chunk = jax.jit(lambda s, p: jax.lax.fori_loop(0, 50, lambda i, t: step(t, p), s)).lower(
+    chunk = jax.jit(final(step, 50)).lower(
         state, cd.CFDDEMParams(fluid=fp, particles=pp)).compile()
     return grid, bed, x, scene, state, chunk, _time.perf_counter() - t0
 
@@ -195,9 +196,11 @@ def settling_cfddem(closure="beetstra", time=0.5, dt=1e-5, precision="float64"):
     n_out = 50
     per_out = max(1, steps // n_out)
 
+    run = final(step, per_out)
+
     @jax.jit
     def chunk(s, p):
-        s = jax.lax.fori_loop(0, per_out, lambda i, t: step(t, p), s)
+        s = run(s, p)
         return s, s.particles.vel[0, 2]
 
     chunk.lower(state, params).compile()  # compile outside the timed loop
@@ -293,9 +296,11 @@ def min_fluidization(closure="beetstra", ramp_time=0.1, substeps=4, layers=18, p
     state = cd.init_state(init_state(pscene, x, dtype=dtype), scene, D / 2)
     step = cd.make_cfd_dem_step(scene)
 
+    run = final(step, 100)
+
     @jax.jit
     def chunk(s, p):
-        s = jax.lax.fori_loop(0, 100, lambda i, t: step(t, p), s)
+        s = run(s, p)
         return s, jnp.mean(s.gas.p[:, :, 0]) - jnp.mean(s.gas.p[:, :, -1])
 
     t0 = _time.perf_counter()

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..coupled import BedParams, init_bed_state, make_bed_step
+from ..driver import rollout
 from ..fluid.step import FluidParams, zero_state
 from ..grid import Grid
 from ..ib import IBScene, MarkerLayout, auto_marker_count
@@ -86,7 +87,9 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
     )
     step = make_bed_step(g, dtype, ib, ps)
     chunk = 50
-    run = jax.jit(lambda s: jax.lax.scan(lambda s, _: (step(s, params), (s.particles.vel[0, 2], s.particles.pos[0, 2])), s, None, length=chunk))
+    # samples after each step: sample k is the state at time (k + 1) dt
+    roll = rollout(step, chunk, lambda s: (s.particles.vel[0, 2], s.particles.pos[0, 2]))
+    run = jax.jit(lambda s: roll(s, params))
     t0 = time.perf_counter()
     compiled = run.lower(st).compile()
     compile_s = time.perf_counter() - t0
@@ -118,7 +121,7 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
         {"d_over_dx": d_over_dx, "rho_ratio": rho_ratio, "ga": ga, "box": box, "height": H, "cells": list(cells),
          "kernel": kernel, "retraction": retraction, "mdf": mdf, "precision": precision, "dt": dt, "steps": len(w_hist),
          "compile_s": compile_s},
-        {"re_terminal": re_t, "t95": k95 * dt * ug / d, "re_change_last_2d": float(re_t / re_hist[k_before] - 1.0)},
+        {"re_terminal": re_t, "t95": (k95 + 1) * dt * ug / d, "re_change_last_2d": float(re_t / re_hist[k_before] - 1.0)},
         {"re_terminal_schiller_naumann_unbounded": re_sn, "confinement_factor_stokes": haberman_sayre(1.0 / box),
          "note": "walls slow the sphere: expect re_terminal below the unbounded value"},
         {"re_terminal_relative_unbounded": re_t / re_sn - 1.0},

@@ -79,19 +79,15 @@ def _series_chunk(scene, n):
     the granular temperature, the spheres' mean vertical velocity and the box-mean gas velocity w."""
     from ..scene import make_step
 
-    step = make_step(scene)
+    from ..driver import rollout
 
-    def chunk(state, params):
-        def body(s, _):
-            s = step(s, params)
-            v = s.particles.vel
-            vm = jnp.mean(v, axis=0, keepdims=True)
-            temp = jnp.mean(jnp.sum((v - vm) ** 2, axis=1)) / 3.0
-            return s, jnp.stack([jnp.mean(s.force[:, 2]), temp, vm[0, 2], jnp.mean(s.fluid.vel[2])])
+    def observe(s):
+        v = s.particles.vel
+        vm = jnp.mean(v, axis=0, keepdims=True)
+        temp = jnp.mean(jnp.sum((v - vm) ** 2, axis=1)) / 3.0
+        return jnp.stack([jnp.mean(s.force[:, 2]), temp, vm[0, 2], jnp.mean(s.fluid.vel[2])])
 
-        return jax.lax.scan(body, state, None, length=n)
-
-    return jax.jit(chunk)
+    return jax.jit(rollout(make_step(scene), n, observe))
 
 
 def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, dt=1e-5, kernel="roma3", retraction=0.3,

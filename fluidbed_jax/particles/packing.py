@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..driver import final
 from .resolver import did_overflow, init_state, make_advance, overflow_reasons, particle_scene, reallocate
 from .state import PERIODIC, WALL, ParticleParams, check_params
 
@@ -137,14 +138,15 @@ def settle_packing(
     def make_chunk(scene):
         advance = make_advance(scene)
 
-        def body(st, _):
+        def damped(st, params):
             m = params.masses(n, dtype)
             inertia = params.inertia(n, dtype)
             f = -(m / tau)[:, None] * st.vel
             t = -(inertia / tau)[:, None] * st.omega
-            return advance(st, params, f, t, dt), None
+            return advance(st, params, f, t, dt)
 
-        return jax.jit(lambda st: jax.lax.scan(body, st, None, length=chunk)[0])
+        roll = final(damped, chunk)
+        return jax.jit(lambda st: roll(st, params))
 
     run = make_chunk(scene)
     steps = 0
