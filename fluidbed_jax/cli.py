@@ -2,6 +2,7 @@
 
     fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress]
     fluidbed plan CONFIG
+    fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N] [--json]
     fluidbed validate CASE [--option value ...] [--json]
 
 Bad input (config, arguments, files) prints one ``error:`` line and exits with status 2; a run that
@@ -252,6 +253,27 @@ def _cmd_validate(args) -> int:
     return 0
 
 
+def _cmd_sensitivity(args) -> int:
+    from .config import ConfigError, load_config
+    from .sensitivity import sensitivity
+
+    try:
+        cfg = load_config(args.config)
+        out = sensitivity(cfg, args.objective, args.wrt, window=args.window, steps=args.steps, mode=args.mode,
+                          segment=args.segment)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    if args.json:
+        print(json.dumps({k: out[k] for k in ("objective", "value", "gradient", "wall_s")}))
+    else:
+        t0, t1 = out["window"]
+        print(f"{out['objective']} averaged over {t0:g}-{t1:g} s ({out['steps']} steps, {out['mode']} mode, {out['wall_s']:.2f} s):"
+              f" {out['value']:.6g}")
+        for k, g in out["gradient"].items():
+            print(f"  d/d {k}: {g:.6g}")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2, no usage dump
         self.exit(EXIT_BAD_INPUT, f"error: {message} (see '{self.prog} --help')\n")
@@ -279,6 +301,15 @@ def build_parser():
     a.add_argument("--cell-diameters", type=float, default=3.0, help="DEM cell size in particle diameters (paper: ~3)")
     a.add_argument("--overwrite", action="store_true")
     a.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    s = sub.add_parser("sensitivity", help="gradient of a time-averaged diagnostic with respect to config keys")
+    s.add_argument("config")
+    s.add_argument("--objective", required=True, help="a diagnostic of the run file (e.g. kinetic_energy, bed_height_mean)")
+    s.add_argument("--window", nargs=2, type=float, metavar=("T0", "T1"), default=None, help="averaging window (s); default the whole run")
+    s.add_argument("--wrt", action="append", required=True, metavar="KEY", help="config key, e.g. fluid.viscosity (repeatable)")
+    s.add_argument("--steps", type=int, default=None, help="steps to run (default run.steps)")
+    s.add_argument("--mode", choices=("reverse", "forward"), default="reverse")
+    s.add_argument("--segment", type=int, default=None, help="steps per recomputed segment (default ceil(sqrt(steps)); 0: store all)")
+    s.add_argument("--json", action="store_true", help='print {"objective", "value", "gradient", "wall_s"}')
     v = sub.add_parser("validate", help="run a named validation case")
     vs = v.add_subparsers(dest="case", required=True, parser_class=_Parser)
     for name, (_, options) in CASES.items():
@@ -298,6 +329,8 @@ def main(argv=None) -> int:
         return _cmd_analyze(args)
     if args.command == "plan":
         return _cmd_plan(args)
+    if args.command == "sensitivity":
+        return _cmd_sensitivity(args)
     return _cmd_validate(args)
 
 

@@ -34,9 +34,7 @@ import jax.numpy as jnp
 from .fluid.step import FluidParams, FluidState, make_fluid_stages
 from .grid import Grid
 from .ib.kernels import KERNELS
-from .ib.forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
-from .ib.step import IBScene, uniform_spacing
-from .ib.transfer import make_stencils
+from .ib.step import IBScene, make_ib_stage, uniform_spacing
 from .particles import ParticleParams, ParticleScene, ParticleState, make_advance
 
 
@@ -76,6 +74,7 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
     h = uniform_spacing(grid)
     predict, correct = make_fluid_stages(grid, dtype, viscous=viscous, poisson=poisson, mean_flow_axes=mean_flow_axes)
     advance = make_advance(pscene)
+    ib_stage = make_ib_stage(grid, dtype, ib)
     n = pscene.n
     reach = 0.5 * KERNELS[ib.kernel][1] * h  # kernel support beyond a marker
     outflow_faces = [(a, side) for a in range(3) for side in (0, 1) if grid.bc[a][side] == "outflow"]
@@ -85,12 +84,7 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         ps = state.particles
         R = jnp.asarray(pp.radius, dtype)
         vel, H = predict(state.fluid, fp)
-        off = marker_offsets(ib.layout, R, h, dtype=dtype)
-        X, V = marker_kinematics(ps.pos, ps.vel, ps.omega, off)
-        stencils = make_stencils(X, grid, ib.kernel)
-        dvl = ib.layout.marker_volume(R, h)
-        vel, incr = direct_forcing(vel, stencils, V, ib.iterations, dvl / h**3, grid)
-        f_ib, t_ib = sphere_force_torque(incr, off, n, dvl, fp.density, fp.dt)
+        vel, f_ib, t_ib = ib_stage(vel, ps.pos, ps.vel, ps.omega, R, fp)
         fluid = correct(vel, H, state.fluid, fp)
         vp = 4.0 / 3.0 * math.pi * R**3
         m_f = fp.density * vp

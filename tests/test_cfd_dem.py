@@ -16,7 +16,7 @@ from fluidbed_jax.particles import ParticleParams, init_state, particle_scene
 PER = (("periodic", "periodic"),) * 3
 
 
-@pytest.fixture(scope="module", params=["trilinear", "pcm", "gaussian"])
+@pytest.fixture(scope="module", params=["trilinear", pytest.param("pcm", marks=pytest.mark.slow), pytest.param("gaussian", marks=pytest.mark.slow)])
 def periodic_suspension(request):
     """32 spheres (d = 1 mm) moving at random through a random gas flow in a periodic 12 mm box of
     4^3 gas cells, float64, dt = 1e-4 s (the porosity of a cell changes by up to 7e-4 per step), for
@@ -73,7 +73,7 @@ def test_two_way_coupling_conserves_momentum(periodic_suspension):
             np.testing.assert_allclose(_total_momentum(st, scene, params), p0, rtol=0, atol=1e-12 * scale)
 
 
-@pytest.mark.parametrize("porosity", [0.45, 0.5])
+@pytest.mark.parametrize("porosity", [0.45, pytest.param(0.5, marks=pytest.mark.slow)])
 def test_packed_bed_pressure_gradient_is_ergun(porosity):
     """A fixed homogeneous bed (FCC lattice, gas cells of 2 unit cells) at two superficial velocities
     below minimum fluidization: with the Ergun closure the steady model-A momentum balance is Ergun's
@@ -113,6 +113,7 @@ CFD_BED = {
 }
 
 
+@pytest.mark.slow
 def test_cfd_dem_run_restarts_bitwise(tmp_path):
     """The unresolved model through the run driver: the run file layout of a bed (gas fields on the
     coarse cells, particles, bed diagnostics) and a restart equal to the uninterrupted run bitwise."""

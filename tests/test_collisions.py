@@ -288,6 +288,7 @@ def test_collision_case_and_options():
             collision(**bad)
 
 
+@pytest.mark.slow
 def test_granular_gas_conserves_momentum_and_loses_energy():
     """64 spheres at ~1 m/s in a periodic box (no gravity): many collisions, momentum to round-off,
     kinetic energy never above its start and decaying."""
@@ -317,6 +318,7 @@ def test_granular_gas_conserves_momentum_and_loses_energy():
     assert ks[-1] < 0.995 * k0
 
 
+@pytest.mark.slow
 def test_settled_packing_is_dense_at_rest_and_inside():
     n, d = 128, 2 * R
     box = (4 * d, 4 * d, 19 * d)

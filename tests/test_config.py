@@ -1,5 +1,6 @@
 """Bad input gets one clear message naming the key and what is allowed, exit status 2, no traceback."""
 
+import json
 import subprocess
 import sys
 import tomllib
@@ -179,3 +180,16 @@ def test_replace_dotted_keys_revalidates():
         cfg.replace({"fluid.viscosity": -1.0})
     with pytest.raises(ConfigError, match="section.key"):
         cfg.replace({"viscosity": 1.0})
+
+
+@pytest.mark.parametrize("path", sorted(str(p) for p in (Path(__file__).parent.parent / "configs").glob("*.toml")))
+def test_shipped_configs_load_and_plan(path, capsys):
+    """Every config in configs/ passes validation and plans (cells, CFL, memory) through the CLI,
+    with the stated time step inside the configured CFL limit."""
+    from fluidbed_jax.cli import main
+
+    cfg = load_config(path)
+    assert main(["plan", path, "--json"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert plan["cfl"] <= cfg.numerics.max_cfl
+    assert plan["steps"] == cfg.run.steps

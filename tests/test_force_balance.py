@@ -23,6 +23,7 @@ import fluidbed_jax as fb
 RHO_P, RHO_F, MU, D = 1000.0, 100.0, 1e-2, 1e-3
 
 
+@pytest.mark.slow
 def test_time_averaged_gas_force_equals_buoyant_weight(tmp_path):
     periodic = {f"{a}_{s}": "periodic" for a in "xyz" for s in ("lo", "hi")}
     cfg = fb.load_config({

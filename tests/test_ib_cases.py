@@ -7,10 +7,13 @@ factor (plus the few-per-cent IB excess at these d/h: benchmarks/RESULTS.md).
 lowers the approach velocity — measured C_D = 0.88 x Schiller–Naumann at Re = 20 in a 4 d box, d/6 —
 so it is reported with its box size, not tested against the unbounded value.)"""
 
+import pytest
+
 from fluidbed_jax.cases.settling import settling
 from fluidbed_jax.cases.sphere import schiller_naumann
 
 
+@pytest.mark.slow
 def test_settling_sphere_terminal_velocity():
     # 20 d tall: the sphere is terminal (Re changes by 2e-4 over its last 2 d; in a 12 d box by 3 %)
     out = settling(d_over_dx=6, rho_ratio=4.0, ga=20.0, box=6.0, height=20.0)

@@ -33,6 +33,7 @@ def test_sc_array_matches_zick_homsy():
     [(0.0, 1, (0.8, 1.6)), (0.3, 3, (1.6, 3.0))],
     ids=["plain-first-order", "retracted-second-order"],
 )
+@pytest.mark.slow
 def test_sc_array_convergence_order(retraction, mdf, band):
     """Observed order of the K error at phi = 0.064 over d/h ~ 6, 8, 12 (log-log fit)."""
     runs = [sc_array(phi=0.064, d_over_dx=n, retraction=retraction, mdf=mdf) for n in (6, 8, 12)]
@@ -43,6 +44,7 @@ def test_sc_array_convergence_order(retraction, mdf, band):
     assert band[0] < order < band[1], (order, err)
 
 
+@pytest.mark.slow
 def test_random_array_within_beetstra_accuracy():
     """phi = 0.4, Re = 35, d/h = 12, 3 forcing passes, two packings of 32 spheres: the seed-mean
     drag lies within the +-10 % accuracy Beetstra et al. (2007) state for their correlation. (Single
@@ -92,6 +94,7 @@ def _moving_vs_fixed(steps):
     return out, h / V / 0.018
 
 
+@pytest.mark.slow
 def test_galilean_moving_sphere_equals_fixed_sphere_in_uniform_flow():
     """A sphere translating at V through fluid at rest (box mean 0) against the fixed sphere in the
     uniform flow -V: the same force once both are developed. The moving sphere crosses grid cells,
@@ -107,6 +110,7 @@ def test_galilean_moving_sphere_equals_fixed_sphere_in_uniform_flow():
     np.testing.assert_allclose(np.asarray(final.spheres.pos[0, 0]), 2.0 + 600 * 0.018, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_gradient_of_sphere_force_matches_finite_differences():
     """d(force on a fixed sphere after 20 steps)/d(viscosity) by jax.grad through the IB step
     (stencils precomputed, forcing, projection) against a central difference: agreement to the

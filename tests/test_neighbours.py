@@ -47,6 +47,7 @@ def test_cell_list_matches_brute_force(name, box, faces, n):
     np.testing.assert_array_equal(np.asarray(count), np.bincount(np.asarray(sorted(ref)).ravel(), minlength=n))
 
 
+@pytest.mark.slow
 def test_overflow_is_reported_and_reallocation_fixes_it():
     rng = np.random.default_rng(1)
     box, faces, n = (4e-3, 4e-3, 4e-3), (P, P, P), 200
@@ -73,6 +74,7 @@ def _gas(n_side=4, L=6e-3, seed=3):
     return pos, vel, 500.0 * rng.standard_normal((n, 3)), (L, L, L)
 
 
+@pytest.mark.slow
 def test_rebuilds_and_reallocation_keep_every_contact_and_its_history():
     """A gas run with a small skin (the list is rebuilt inside the jitted step every few steps) and
     capacities that overflow (neighbour slots, per-step contacts), driven by ``step_checked``, ends where

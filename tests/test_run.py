@@ -146,6 +146,7 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     assert v["measured"]["mean_velocity_ratio"] == pytest.approx(1 + 2 / 64, rel=1e-8)
 
 
+@pytest.mark.slow
 def test_float64_config_runs_in_float64_without_x64_preset(tmp_path):
     """A fresh process (JAX x64 off by default) honours run.precision = "float64"."""
     import subprocess

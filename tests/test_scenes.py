@@ -63,6 +63,7 @@ def test_scene_kinds_compile_only_what_they_need():
     assert not any(len(sh) == 3 and sh[0] >= 24 for sh in shapes)  # no field-sized array at all
 
 
+@pytest.mark.slow
 def test_bed_run_restart_is_bitwise(tmp_path):
     cfg = _cfg(particles={"count": 12, "region": [0, 0, 0, 0.004, 0.003, 0.004]}, run={"steps": 20, "chunk": 10, "snapshot_every": 1})
     full = fb.run(cfg, tmp_path / "full.h5")
@@ -82,6 +83,7 @@ def test_bed_run_restart_is_bitwise(tmp_path):
         assert np.all(z > 0.0) and np.all(z < 0.008)
 
 
+@pytest.mark.slow
 def test_granular_run_has_no_fluid_fields(tmp_path):
     cfg = _cfg(particles={"count": 20}, fluid={"enabled": False}, run={"steps": 100, "chunk": 50, "dt": 1e-4})
     res = fb.run(cfg, tmp_path / "g.h5")
@@ -95,6 +97,7 @@ def test_granular_run_has_no_fluid_fields(tmp_path):
         assert h[0] - h[-1] <= 0.5 * 9.81 * 0.01**2 * (1 + 1 / K) * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_granular_free_flight_matches_the_closed_form(tmp_path):
     """Two spheres far from everything: the run driver's granular scene reproduces the closed-form
     drop of K symplectic-Euler substeps from rest, g t^2 (1 + 1/K) / 2, to round-off."""
@@ -132,6 +135,7 @@ def test_sphere_at_the_outflow_is_an_error(tmp_path):
         fb.run(cfg, tmp_path / "o.h5")
 
 
+@pytest.mark.slow
 def test_top_sieve_keeps_spheres_off_the_outflow(tmp_path):
     """particles.top_sieve: a wall for the spheres 2 h below the outflow. A sphere thrown up at 1 m/s
     bounces off it (without the sieve the same throw stops the run at the outflow) and never comes
@@ -150,6 +154,7 @@ def test_top_sieve_keeps_spheres_off_the_outflow(tmp_path):
         fb.run(cfg.replace({"particles.top_sieve": False}), tmp_path / "o.h5")
 
 
+@pytest.mark.slow
 def test_restart_may_add_the_sieve(tmp_path):
     """A sieve added on restart is a new last wall with empty contact history; the other state
     (fluid, spheres, the five old walls' histories) carries over unchanged."""

@@ -7,6 +7,7 @@ import pytest
 from fluidbed_jax.cli import main
 
 
+@pytest.mark.slow
 def test_suspension_holds_the_mean_slip(capsys):
     """32 free spheres at phi = 0.3 in a periodic box at d/5, 150 steps: the uniform force that balances
     the mean gas force and weight keeps the spheres' mean velocity at zero (to float32 round-off of

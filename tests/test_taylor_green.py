@@ -23,7 +23,7 @@ def test_spatial_order_two():
     assert errs[-1] < 1e-3
 
 
-@pytest.mark.parametrize("viscous", ["explicit", "crank-nicolson"])
+@pytest.mark.parametrize("viscous", ["explicit", pytest.param("crank-nicolson", marks=pytest.mark.slow)])
 def test_temporal_order_two(viscous):
     """Same grid, dt halved: the difference to a dt/8 solution falls as dt^2 (AB2 + incremental projection)."""
     n = 12

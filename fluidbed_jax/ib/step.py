@@ -89,21 +89,41 @@ def init_ib_state(fluid: FluidState, spheres: Spheres, scene: IBScene, grid: Gri
     return IBState(fluid=fluid, spheres=spheres, force=zeros, torque=zeros, stencils=stencils)
 
 
+def make_ib_stage(grid: Grid, dtype, scene: IBScene):
+    """The immersed-boundary stage shared by every sphere motion (fixed, prescribed, free).
+
+    Returns ``stage(vel, pos, vel_p, omega, radius, fluid_params, stencils=None) -> (vel, F_IB, T_IB)``:
+    the markers of spheres at ``pos`` (N, 3) forced toward the rigid velocity ``vel_p + omega x r``
+    (direct forcing, ``scene.iterations`` passes) on the predicted velocity ``vel``; ``F_IB``,
+    ``T_IB`` (N, 3) the force (N) and torque (N m) of the gas on each sphere from the forcing.
+    ``stencils``: precomputed (fixed spheres), or ``None`` to build them from the markers.
+    """
+    h = uniform_spacing(grid)
+
+    def stage(vel, pos, vel_p, omega, radius, fp: FluidParams, stencils=None):
+        off = marker_offsets(scene.layout, radius, h, dtype=dtype)
+        X, V = marker_kinematics(pos, vel_p, omega, off)
+        if stencils is None:
+            stencils = make_stencils(X, grid, scene.kernel)
+        dvl = scene.layout.marker_volume(radius, h)
+        vel, incr = direct_forcing(vel, stencils, V, scene.iterations, dvl / h**3, grid)
+        force, torque = sphere_force_torque(incr, off, scene.n_spheres, dvl, fp.density, fp.dt)
+        return vel, force, torque
+
+    return stage
+
+
 def make_ib_step(grid: Grid, dtype, scene: IBScene, *, viscous="explicit", poisson="dense", mean_flow_axes=()):
     """``step(state: IBState, params: IBParams) -> IBState``, pure and jit-able."""
-    h = uniform_spacing(grid)
     predict, correct = make_fluid_stages(grid, dtype, viscous=viscous, poisson=poisson, mean_flow_axes=mean_flow_axes)
+    ib_stage = make_ib_stage(grid, dtype, scene)
 
     def step(state: IBState, params: IBParams) -> IBState:
         fp = params.fluid
         sph = state.spheres
         vel, H = predict(state.fluid, fp)
-        off = marker_offsets(scene.layout, params.radius, h, dtype=dtype)
-        X, V = marker_kinematics(sph.pos, sph.vel, sph.omega, off)
-        stencils = state.stencils if scene.motion == "fixed" else make_stencils(X, grid, scene.kernel)
-        dvl = scene.layout.marker_volume(params.radius, h)
-        vel, incr = direct_forcing(vel, stencils, V, scene.iterations, dvl / h**3, grid)
-        force, torque = sphere_force_torque(incr, off, scene.n_spheres, dvl, fp.density, fp.dt)
+        stencils = state.stencils if scene.motion == "fixed" else None
+        vel, force, torque = ib_stage(vel, sph.pos, sph.vel, sph.omega, params.radius, fp, stencils)
         fluid = correct(vel, H, state.fluid, fp)
         if scene.motion == "prescribed":
             sph = Spheres(pos=sph.pos + fp.dt * sph.vel, vel=sph.vel, omega=sph.omega)

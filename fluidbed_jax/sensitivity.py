@@ -1,0 +1,228 @@
+"""Gradients of a run's time-averaged diagnostics with respect to its physical parameters.
+
+    value, grad = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], window=(0.0, 1e-3))
+
+The objective is the mean of one diagnostic of the run file schema (:func:`fluidbed_jax.simulate.diagnostics`:
+``kinetic_energy``, ``particle_mean_force_z``, ``bed_height_mean``, ``pressure_drop``, ...) over the
+steps whose end time lies in the window, for ``steps`` steps from the config's initial state; the
+gradient is taken with respect to config keys (:data:`PARAMETERS`), each a leaf of the model's parameter
+pytree, in SI units per unit of the key (e.g. per Pa s for ``fluid.viscosity``).
+
+Memory: reverse mode stores the states it needs for the backward pass. The steps are grouped into
+segments of ``segment`` steps (default ``ceil(sqrt(steps))``); each segment is a ``jax.checkpoint``
+of a ``lax.scan``, so the forward pass keeps one state per segment and the backward pass recomputes
+one segment at a time: memory ~ (steps / segment + segment) states instead of ``steps``.
+``segment = 0`` stores every step (no recomputation). Forward mode (``mode="forward"``, one
+``jvp`` per key) needs no stored states and is cheaper for one or two keys.
+
+Where gradients mean something: contacts, kernels and closures are differentiable (finite
+gradients at contact onset, kernel support edges and the Ergun/Wen–Yu switch); over long windows
+a fluidized bed is chaotic and the gradient of an instantaneous quantity grows exponentially with
+the horizon. Short horizons, averaged over an ensemble of start states, are the usable form there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .config import Config, ConfigError
+from .scene import initial_state, model_of, params_from_config, scene_from_config, make_step
+from .simulate import diagnostic_names, diagnostics
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """A config key as a leaf (or leaves) of a model's parameter pytree.
+
+    ``leaves(params)`` returns the leaves the key sets; ``scale`` converts the key's unit to the
+    leaf's (the diameter key sets the radius leaf: 0.5); ``models`` lists the models that have it.
+    """
+
+    leaves: Callable
+    models: tuple[str, ...]
+    scale: float = 1.0
+
+
+def _fluid(p):
+    return p if not hasattr(p, "fluid") else p.fluid
+
+
+_GAS = ("fluid", "ib", "bed", "cfd-dem")
+_FREE = ("bed", "cfd-dem", "granular")
+
+PARAMETERS: dict[str, Parameter] = {
+    "fluid.density": Parameter(lambda p: [_fluid(p).density], _GAS),
+    "fluid.viscosity": Parameter(lambda p: [_fluid(p).viscosity], _GAS),
+    "boundary.inflow_velocity": Parameter(lambda p: [_fluid(p).inflow_velocity], _GAS),
+    "particles.density": Parameter(lambda p: [p.particles.density], _FREE),
+    "particles.diameter": Parameter(lambda p: [p.radius] if not hasattr(p, "particles") else [p.particles.radius], _FREE + ("ib",), 0.5),
+    # a sphere parameter moves its wall counterpart too when the config leaves the wall's at "same as the spheres"
+    "particles.restitution": Parameter(lambda p: [p.particles.restitution], _FREE),
+    "particles.friction": Parameter(lambda p: [p.particles.friction], _FREE),
+    "particles.tangential_restitution": Parameter(lambda p: [p.particles.tangential_restitution], _FREE),
+    "particles.wall_restitution": Parameter(lambda p: [p.particles.wall_restitution], _FREE),
+    "particles.wall_friction": Parameter(lambda p: [p.particles.wall_friction], _FREE),
+    "particles.wall_tangential_restitution": Parameter(lambda p: [p.particles.wall_tangential_restitution], _FREE),
+    "cfd_dem.drag_scale": Parameter(lambda p: [p.drag_scale], ("cfd-dem",)),
+}
+_WALL_TWIN = {
+    "particles.restitution": ("wall_restitution", -1.0),
+    "particles.friction": ("wall_friction", -1.0),
+    "particles.tangential_restitution": ("wall_tangential_restitution", -2.0),
+}
+
+
+def _leaves_of(cfg: Config, key: str):
+    par = PARAMETERS[key]
+    twin = _WALL_TWIN.get(key)
+
+    def get(p):
+        out = list(par.leaves(p))
+        if twin is not None and getattr(cfg.particles, twin[0]) == twin[1]:
+            out.append(getattr(p.particles, twin[0]))
+        return out
+
+    return get
+
+
+def check_request(cfg: Config, objective: str, wrt, window=None, steps: int | None = None) -> tuple[int, tuple[float, float]]:
+    """Validate an objective, keys, window and step count against the config's model.
+
+    Returns ``(steps, (t0, t1))``. Raises :class:`ConfigError` naming what is wrong and what is allowed.
+    """
+    scene = scene_from_config(cfg)
+    kind = model_of(scene).name
+    names = diagnostic_names(scene)
+    if objective not in names:
+        raise ConfigError(f"--objective {objective!r}: not a diagnostic of this {kind} run; allowed: {', '.join(names)}")
+    if not wrt:
+        raise ConfigError(f"--wrt: give at least one key; allowed for a {kind} run: {', '.join(k for k, p in PARAMETERS.items() if kind in p.models)}")
+    for key in wrt:
+        par = PARAMETERS.get(key)
+        if par is None or kind not in par.models:
+            allowed = ", ".join(k for k, p in PARAMETERS.items() if kind in p.models)
+            raise ConfigError(f"--wrt {key!r}: not a differentiable parameter of a {kind} run; allowed: {allowed}")
+    n = cfg.run.steps if steps is None else int(steps)
+    if n < 1:
+        raise ConfigError(f"--steps {n}: must be >= 1")
+    t_end = n * cfg.run.dt
+    t0, t1 = (0.0, t_end) if window is None else (float(window[0]), float(window[1]))
+    if not (0.0 <= t0 < t1):
+        raise ConfigError(f"--window {t0:g} {t1:g}: need 0 <= T0 < T1 (s)")
+    if t0 >= t_end:
+        raise ConfigError(f"--window {t0:g} {t1:g}: starts after the last step's time {t_end:g} s ({n} steps of {cfg.run.dt:g} s)")
+    return n, (t0, t1)
+
+
+def _segments(n: int, segment: int | None) -> tuple[int, int, int]:
+    """``(segment, full segments, remainder)``: ``segment = 0`` means no recomputation."""
+    if segment is None:
+        # about sqrt(n); a divisor of n where one is near (one compiled segment, no remainder)
+        root = math.sqrt(n)
+        near = [d for d in range(max(1, int(root / 2)), int(2 * root) + 1) if n % d == 0]
+        segment = min(near, key=lambda d: abs(d - root)) if near else max(1, math.isqrt(n - 1) + 1)
+    if segment <= 0 or segment >= n:
+        return n, 1, 0
+    return segment, n // segment, n % segment
+
+
+def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | None = None, segment: int | None = None):
+    """``(f, theta0)``: ``f(theta) -> scalar``, ``theta`` a dict ``key -> value`` (SI, the config's units).
+
+    ``f`` is pure and jit-able; differentiate it with :func:`jax.grad`, :func:`jax.jvp` or vmap it.
+    """
+    n, (t0, t1) = check_request(cfg, objective, wrt, window, steps)
+    scene = scene_from_config(cfg)
+    step = make_step(scene)
+    state0 = initial_state(cfg, scene)
+    params0 = params_from_config(cfg, scene)
+    dt = cfg.run.dt
+    # weight of each step's diagnostic: 1 / count for the steps whose end time is inside the window
+    t_end = dt * np.arange(1, n + 1)
+    inside = (t_end >= t0 - 1e-12 * dt) & (t_end <= t1 + 1e-12 * dt)
+    if not inside.any():
+        raise ConfigError(f"--window {t0:g} {t1:g}: no step ends inside it (dt = {dt:g} s)")
+    weights = np.where(inside, 1.0 / inside.sum(), 0.0)
+    seg, full, rest = _segments(n, segment)
+    getters = {k: _leaves_of(cfg, k) for k in wrt}
+    scales = {k: PARAMETERS[k].scale for k in wrt}
+    theta0 = {k: float(getters[k](params0)[0]) / scales[k] for k in wrt}
+    grid = scene.grid
+    state0_dtype = scene.dtype
+
+    def observe(s, p):
+        return diagnostics(s, p, grid)[objective]
+
+    def segment_fn(length):
+        def run(carry, w, p):
+            def body(c, wk):
+                s, acc = c
+                s = step(s, p)
+                return (s, acc + wk * observe(s, p)), None
+
+            return jax.lax.scan(body, carry, w)[0]
+
+        return jax.checkpoint(run) if seg < n else run
+
+    def f(theta):
+        p = params0
+        for k in wrt:
+            leaves = getters[k]
+            value = jnp.asarray(theta[k]) * scales[k]
+            p = eqx.tree_at(leaves, p, [jnp.broadcast_to(value, jnp.shape(x)).astype(jnp.result_type(x)) for x in leaves(p)])
+        acc0 = jnp.zeros((), state0_dtype)
+        carry = (state0, acc0)
+        w = jnp.asarray(weights, state0_dtype)
+        if full > 0:
+            ws = w[: full * seg].reshape(full, seg)
+            run = segment_fn(seg)
+            carry = jax.lax.scan(lambda c, wk: (run(c, wk, p), None), carry, ws)[0]
+        if rest:
+            carry = segment_fn(rest)(carry, w[full * seg:], p)
+        return carry[1]
+
+    return f, theta0
+
+
+def sensitivity(cfg: Config, objective: str, wrt, window=None, steps: int | None = None, *, mode: str = "reverse",
+                segment: int | None = None) -> dict:
+    """The objective's value and its gradient with respect to the keys ``wrt``.
+
+    Args:
+        cfg: the run's config. objective: a diagnostic name (:func:`fluidbed_jax.simulate.diagnostic_names`).
+        wrt: config keys of :data:`PARAMETERS`. window: ``(t0, t1)`` s (default: the whole run).
+        steps: steps to run (default ``run.steps``). mode: ``"reverse"`` (one backward pass for all
+            keys) or ``"forward"`` (one ``jvp`` per key). segment: steps per recomputed segment
+            (default ``ceil(sqrt(steps))``; 0: store every step).
+
+    Returns:
+        ``{"objective", "value", "gradient": {key: d value / d key}, "wall_s", "mode", "steps", "window"}``.
+    """
+    if mode not in ("reverse", "forward"):
+        raise ConfigError(f"mode {mode!r}: allowed 'reverse' or 'forward'")
+    n, win = check_request(cfg, objective, wrt, window, steps)
+    f, theta0 = make_objective(cfg, objective, wrt, win, n, segment)
+    dtype = jnp.float64 if cfg.run.precision == "float64" else jnp.float32
+    theta = {k: jnp.asarray(v, dtype) for k, v in theta0.items()}
+    t0 = time.perf_counter()
+    if mode == "reverse":
+        value, grad = jax.jit(jax.value_and_grad(f))(theta)
+        grad = {k: float(v) for k, v in grad.items()}
+    else:
+        jvp = jax.jit(lambda th, tangent: jax.jvp(f, (th,), (tangent,)))
+        grad = {}
+        for k in wrt:
+            tangent = {j: jnp.asarray(1.0 if j == k else 0.0, dtype) for j in wrt}
+            value, d = jvp(theta, tangent)
+            grad[k] = float(d)
+    wall = time.perf_counter() - t0
+    return {"objective": objective, "value": float(value), "gradient": grad, "wall_s": wall, "mode": mode,
+            "steps": n, "window": list(win)}

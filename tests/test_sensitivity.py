@@ -1,0 +1,114 @@
+"""Gradients of time-averaged diagnostics with respect to config keys (fluidbed_jax.sensitivity)."""
+
+import json
+import math
+
+import jax
+import numpy as np
+import pytest
+
+import fluidbed_jax as fb
+from fluidbed_jax.cli import main
+from fluidbed_jax.sensitivity import make_objective, sensitivity
+
+L = 2.0 * math.pi
+N = 16
+TG = {
+    "run": {"name": "tg", "steps": 40, "dt": 0.02, "chunk": 40, "precision": "float64"},
+    "domain": {"size": [L, L, L / 8], "cells": [N, N, 2]},
+    "fluid": {"density": 1.0, "viscosity": 0.1},
+    "initial": {"kind": "taylor-green", "amplitude": 1.0},
+}
+
+
+def _tg_mean_ke(nu, steps, dt, ke0):
+    """Mean over steps 1..n of KE0 exp(-2 nu lam t) and its nu-derivative, with lam = 2 (4/h^2) sin^2(h/2):
+    the MAC Laplacian's eigenvalue of the Taylor-Green mode (sin x cos y) on spacing h, so only the
+    time integration's error remains."""
+    h = L / N
+    lam = 2.0 * (4.0 / h**2) * math.sin(h / 2) ** 2
+    t = dt * np.arange(1, steps + 1)
+    e = ke0 * np.exp(-2.0 * nu * lam * t)
+    return e.mean(), (-2.0 * lam * t * e).mean()
+
+
+def test_viscosity_gradient_of_decaying_taylor_green():
+    """d<KE>/d(viscosity) of the decaying Taylor-Green vortex: against the decay of the discrete mode
+    (the explicit time step's error: O(nu lam dt)^2 ~ 1e-4 relative here), against a central difference
+    (step 1e-4 relative: truncation ~1e-8), forward mode equal to reverse mode, and the segmented
+    (recomputing) backward pass equal to the stored one."""
+    cfg = fb.load_config(TG)
+    rev = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"])
+    fwd = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], mode="forward")
+    stored = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], segment=0)
+    g = rev["gradient"]["fluid.viscosity"]
+    # 1/2 rho int(u^2 + v^2) dV of the TG field (<u^2 + v^2> = 1/2), as the diagnostic sums it: from
+    # face values averaged to cell centres, which scales the mode's amplitude by cos(h/2)
+    ke0 = 0.5 * (L * L * L / 8) * 0.5 * math.cos(L / N / 2) ** 2
+    mean, dmean = _tg_mean_ke(0.1, 40, 0.02, ke0)
+    assert rev["value"] == pytest.approx(mean, rel=2e-4)
+    assert g == pytest.approx(dmean, rel=5e-4)
+    f, theta = make_objective(cfg, "kinetic_energy", ["fluid.viscosity"])
+    assert g == pytest.approx(_central_difference(f, theta, "fluid.viscosity", 1e-4), rel=1e-6)
+    assert fwd["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
+    assert stored["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
+
+
+BED = {
+    "run": {"name": "sb", "steps": 8, "dt": 2e-5, "chunk": 8, "precision": "float64"},
+    "domain": {"size": [0.003, 0.003, 0.006], "cells": [12, 12, 24]},
+    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": 0.5},
+    "particles": {"count": 1, "diameter": 1e-3, "init": "lattice", "region": [0.0009, 0.0009, 0.002, 0.0021, 0.0021, 0.0032]},
+}
+
+
+def _central_difference(f, theta, key, rel):
+    fj = jax.jit(f)  # one compilation for both evaluations
+    eps = rel * theta[key]
+    up, dn = dict(theta), dict(theta)
+    up[key] += eps
+    dn[key] -= eps
+    return (float(fj(up)) - float(fj(dn))) / (2 * eps)
+
+
+@pytest.mark.slow
+def test_coupled_bed_gradient_matches_central_difference():
+    """A fluidized-bed step (gas, IB, a free sphere among walls) differentiated through 8 steps in
+    reverse mode: d<mean particle force z>/d(particle density) against a central difference (step
+    1e-5 relative, float64: truncation ~1e-10, round-off ~1e-11 / 1e-5). Slow: compiling the bed
+    step's backward pass takes ~85 s on 2 cores."""
+    cfg = fb.load_config(BED)
+    rev = sensitivity(cfg, "particle_mean_force_z", ["particles.density"])
+    f, theta = make_objective(cfg, "particle_mean_force_z", ["particles.density"])
+    fd = _central_difference(f, theta, "particles.density", 1e-5)
+    assert rev["gradient"]["particles.density"] == pytest.approx(fd, rel=1e-4)
+
+
+@pytest.mark.slow
+def test_coupled_bed_gradients_forward_reverse_and_differences():
+    """The same bed, two keys (particle density, inflow velocity): forward mode equals reverse mode to
+    round-off and both match central differences."""
+    cfg = fb.load_config(BED)
+    keys = ["particles.density", "boundary.inflow_velocity"]
+    rev = sensitivity(cfg, "particle_mean_force_z", keys)
+    fwd = sensitivity(cfg, "particle_mean_force_z", keys, mode="forward")
+    f, theta = make_objective(cfg, "particle_mean_force_z", keys)
+    for k in keys:
+        assert rev["gradient"][k] == pytest.approx(_central_difference(f, theta, k, 1e-5), rel=1e-4), k
+        assert fwd["gradient"][k] == pytest.approx(rev["gradient"][k], rel=1e-10), k
+
+
+def test_sensitivity_cli_json_and_bad_input(tmp_path, capsys):
+    path = tmp_path / "tg.toml"
+    cfg = {**TG, "run": {**TG["run"], "steps": 4}}
+    path.write_text("".join(f"[{sec}]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in vals.items()) for sec, vals in cfg.items()))
+    assert main(["sensitivity", str(path), "--objective", "kinetic_energy", "--wrt", "fluid.viscosity", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"objective", "value", "gradient", "wall_s"} and out["gradient"]["fluid.viscosity"] < 0
+    for args, what in (
+        (["--objective", "nope", "--wrt", "fluid.viscosity"], "not a diagnostic"),
+        (["--objective", "kinetic_energy", "--wrt", "particles.restitution"], "not a differentiable parameter"),
+        (["--objective", "kinetic_energy", "--wrt", "fluid.viscosity", "--window", "1.0", "2.0"], "starts after"),
+    ):
+        assert main(["sensitivity", str(path), *args]) == 2
+        assert what in capsys.readouterr().err
