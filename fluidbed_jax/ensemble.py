@@ -1,0 +1,108 @@
+"""Ensembles: independent members of one scene advanced together by ``jax.vmap`` in one compiled call.
+
+    ds = run_ensemble(cfg, {"boundary.inflow_velocity": [0.4, 0.5, 0.6]}, steps=2000, every=100)
+    ds = run_ensemble(cfg, {"particles.seed": [0, 1, 2, 3]})           # random arrays / starts
+
+Members differ in physical parameters (the differentiable keys of
+:data:`fluidbed_jax.sensitivity.PARAMETERS`: array leaves, so one compilation serves all values) and/or
+in their start (``particles.seed``: the initial positions drawn with that seed; shapes agree). The
+members' states and parameters are stacked along a leading axis and the model's chunk is vmapped
+over it; the result is an :class:`xarray.Dataset` of the model's diagnostics with dimensions
+``(member, time)`` and each varied key as a coordinate along ``member``.
+"""
+
+from __future__ import annotations
+
+import time as _time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import xarray as xr
+
+from .config import Config, ConfigError
+from .driver import final
+from .scene import initial_state, make_step, model_of, params_from_config, scene_from_config
+from .sensitivity import PARAMETERS
+from .simulate import diagnostics
+
+START_KEYS = ("particles.seed",)
+
+
+def _check_members(cfg: Config, members: dict) -> int:
+    if not members:
+        raise ConfigError("an ensemble needs at least one varied key")
+    sizes = {k: len(v) for k, v in members.items()}
+    if len(set(sizes.values())) != 1:
+        raise ConfigError(f"ensemble keys must list the same number of values; got {sizes}")
+    kind = model_of(scene_from_config(cfg)).name
+    for key in members:
+        par = PARAMETERS.get(key)
+        if key not in START_KEYS and (par is None or kind not in par.models):
+            allowed = [k for k, p in PARAMETERS.items() if kind in p.models] + list(START_KEYS)
+            raise ConfigError(f"ensemble key {key!r}: not a parameter or start of a {kind} run; allowed: {', '.join(allowed)}")
+    return next(iter(sizes.values()))
+
+
+def member_inputs(cfg: Config, members: dict):
+    """``(scene, states, params)``: the members' initial states and parameters stacked on axis 0."""
+    m = _check_members(cfg, members)
+    scene = scene_from_config(cfg)
+    states, params = [], []
+    for i in range(m):
+        # each member's config is validated on its own (CFL, closure ranges, ...): a faster inflow
+        # may need a smaller dt than the common config's
+        ci = cfg.replace({k: v[i] for k, v in members.items()})
+        if scene_from_config(ci) != scene:
+            raise ConfigError(f"ensemble member {i} ({ {k: v[i] for k, v in members.items()} }): needs another scene "
+                              "(shapes or capacities); members must share one compiled scene")
+        states.append(initial_state(ci, scene))
+        params.append(params_from_config(ci, scene))
+    stack = lambda xs: jax.tree.map(lambda *a: jnp.stack(a), *xs)  # noqa: E731
+    return scene, stack(states), stack(params)
+
+
+def ensemble_chunk(scene, n: int):
+    """jit ``(states, params) -> (states, diagnostics (member,))``: ``n`` steps of stacked members."""
+    grid = scene.grid
+    run = final(make_step(scene), n)
+
+    def one(state, p):
+        state = run(state, p)
+        return state, diagnostics(state, p, grid)
+
+    return jax.jit(jax.vmap(one))
+
+
+def run_ensemble(cfg: Config, members: dict, steps: int | None = None, every: int | None = None) -> xr.Dataset:
+    """Advance the members ``steps`` steps (default ``run.steps``) and return their diagnostics.
+
+    Args:
+        cfg: the common config. members: ``{key: [value per member]}`` (see the module docstring).
+        steps: steps to run. every: keep the diagnostics of every ``every``-th step (default ``run.chunk``).
+
+    Returns:
+        Dataset with one variable per diagnostic, dims ``("member", "time")``; coords ``time`` (s),
+        ``step`` and one per varied key along ``member``; attrs ``wall_s``, ``compile_s``.
+    """
+    n = cfg.run.steps if steps is None else int(steps)
+    k = cfg.run.chunk if every is None else int(every)
+    if n < 1 or k < 1 or n % k:
+        raise ConfigError(f"ensemble: steps = {n} must be a positive multiple of every = {k}")
+    scene, states, params = member_inputs(cfg, members)
+    chunk = ensemble_chunk(scene, k)
+    t0 = _time.perf_counter()
+    compiled = chunk.lower(states, params).compile()
+    compile_s = _time.perf_counter() - t0
+    t0 = _time.perf_counter()
+    series = []
+    for _ in range(n // k):
+        states, d = compiled(states, params)
+        series.append({name: np.asarray(x) for name, x in d.items()})
+    wall = _time.perf_counter() - t0
+    names = list(series[0])
+    steps_kept = k * np.arange(1, n // k + 1)
+    data = {name: (("member", "time"), np.stack([s[name] for s in series], axis=1)) for name in names}
+    coords = {"time": steps_kept * cfg.run.dt, "step": ("time", steps_kept)}
+    coords.update({key: ("member", np.asarray(v)) for key, v in members.items()})
+    return xr.Dataset(data, coords=coords, attrs={"wall_s": wall, "compile_s": compile_s, "steps": n})
