@@ -308,7 +308,7 @@ def build_parser():
     s.add_argument("--wrt", action="append", required=True, metavar="KEY", help="config key, e.g. fluid.viscosity (repeatable)")
     s.add_argument("--steps", type=int, default=None, help="steps to run (default run.steps)")
     s.add_argument("--mode", choices=("reverse", "forward"), default="reverse")
-    s.add_argument("--segment", type=int, default=None, help="steps per recomputed segment (default ceil(sqrt(steps)); 0: store all)")
+    s.add_argument("--segment", type=int, default=None, help="steps per recomputed segment (default about sqrt(steps); 0: store all)")
     s.add_argument("--json", action="store_true", help='print {"objective", "value", "gradient", "wall_s"}')
     v = sub.add_parser("validate", help="run a named validation case")
     vs = v.add_subparsers(dest="case", required=True, parser_class=_Parser)

@@ -9,7 +9,7 @@ gradient is taken with respect to config keys (:data:`PARAMETERS`), each a leaf 
 pytree, in SI units per unit of the key (e.g. per Pa s for ``fluid.viscosity``).
 
 Memory: reverse mode stores the states it needs for the backward pass. The steps are grouped into
-segments of ``segment`` steps (default ``ceil(sqrt(steps))``); each segment is a ``jax.checkpoint``
+segments of ``segment`` steps (default about ``sqrt(steps)``, a divisor of ``steps`` where one is near); each segment is a ``jax.checkpoint``
 of a ``lax.scan``, so the forward pass keeps one state per segment and the backward pass recomputes
 one segment at a time: memory ~ (steps / segment + segment) states instead of ``steps``.
 ``segment = 0`` stores every step (no recomputation). Forward mode (``mode="forward"``, one
@@ -201,7 +201,7 @@ def sensitivity(cfg: Config, objective: str, wrt, window=None, steps: int | None
         wrt: config keys of :data:`PARAMETERS`. window: ``(t0, t1)`` s (default: the whole run).
         steps: steps to run (default ``run.steps``). mode: ``"reverse"`` (one backward pass for all
             keys) or ``"forward"`` (one ``jvp`` per key). segment: steps per recomputed segment
-            (default ``ceil(sqrt(steps))``; 0: store every step).
+            (default about ``sqrt(steps)``; 0: store every step).
 
     Returns:
         ``{"objective", "value", "gradient": {key: d value / d key}, "wall_s", "mode", "steps", "window"}``.
