@@ -113,7 +113,9 @@ def test_nan_stops_with_step_and_field(tmp_path, cfg):
 
 
 def test_sweep_reuses_compiled_chunk(cfg):
-    """Changing array parameters (viscosity) does not retrace the chunk."""
+    """Changing array parameters (viscosity) does not retrace the chunk: every value's config gives
+    the same scene, hence the same jitted chunk, and that function compiles once (its own cache of
+    compiled executables, counted before and after)."""
     scene = fb.scene_from_config(cfg)
     state = fb.initial_state(cfg, scene)
     fn = simulate.compiled_chunk(scene, 7)
@@ -121,8 +123,10 @@ def test_sweep_reuses_compiled_chunk(cfg):
     outs = []
     for mu in (1.8e-5, 3.6e-5, 7.2e-5):
         c = cfg.replace({"fluid.viscosity": mu})
-        outs.append(fb.advance(fb.scene_from_config(c), state, fb.params_from_config(c, scene), 7, chunk=7))
-    assert fn._cache_size() - before <= 1
+        sc = fb.scene_from_config(c)
+        assert simulate.compiled_chunk(sc, 7) is fn  # the function advance calls
+        outs.append(fb.advance(sc, state, fb.params_from_config(c, scene), 7, chunk=7))
+    assert fn._cache_size() == max(before, 1)
     assert not np.allclose(outs[0].vel[0], outs[2].vel[0])
 
 

@@ -63,12 +63,14 @@ BED = {
 
 
 def _central_difference(f, theta, key, rel):
-    fj = jax.jit(f)  # one compilation for both evaluations
+    fj = jax.jit(f)
     eps = rel * theta[key]
     up, dn = dict(theta), dict(theta)
     up[key] += eps
     dn[key] -= eps
-    return (float(fj(up)) - float(fj(dn))) / (2 * eps)
+    fd = (float(fj(up)) - float(fj(dn))) / (2 * eps)
+    assert fj._cache_size() == 1  # a parameter's value is an array leaf: no recompilation
+    return fd
 
 
 @pytest.mark.slow
