@@ -120,7 +120,8 @@ def plan_dict(cfg) -> dict:
         plan["drag_scale"] = cfg.cfd_dem.drag_scale
     if pt.count > 0:
         plan["spheres"] = pt.count
-        plan["d_over_dx"] = pt.diameter / g.spacing[0]
+        if not cfg.is_cfd_dem:  # resolved spheres only; a CFD-DEM plan states gas_cell_over_d
+            plan["d_over_dx"] = pt.diameter / g.spacing[0]
         if fluid and not cfg.is_cfd_dem:
             nl = cfg.ib.markers or auto_marker_count(pt.diameter / 2, g.spacing[0], cfg.ib.retraction)
             W = KERNELS[cfg.ib.kernel][1]
