@@ -2,7 +2,8 @@
 
     fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress]
     fluidbed plan CONFIG
-    fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N] [--json]
+    fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N]
+                         [--mode reverse|forward] [--segment S] [--json]
     fluidbed validate CASE [--option value ...] [--json]
 
 Bad input (config, arguments, files) prints one ``error:`` line and exits with status 2; a run that

@@ -1,8 +1,9 @@
 """The one chunked-scan driver: ``n`` steps of any model as one compiled ``lax.scan``.
 
-Runs (:mod:`fluidbed_jax.simulate`), the validation cases (:mod:`fluidbed_jax.cases`) and the
-packing protocol all advance their states with :func:`rollout`, so a change to how steps are
-chained (unrolling, checkpointing for gradients) is made once.
+Runs (:mod:`fluidbed_jax.simulate`), the validation cases (:mod:`fluidbed_jax.cases`), ensembles and
+the packing protocol all advance their states with :func:`rollout` or :func:`final`, so a change to
+how steps are chained is made once. (The gradients of :mod:`fluidbed_jax.sensitivity` nest their own
+scans, a ``jax.checkpoint`` per segment, with a running weighted sum instead of stacked outputs.)
 """
 
 from __future__ import annotations

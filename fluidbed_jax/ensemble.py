@@ -1,11 +1,13 @@
 """Ensembles: independent members of one scene advanced together by ``jax.vmap`` in one compiled call.
 
     ds = run_ensemble(cfg, {"boundary.inflow_velocity": [0.4, 0.5, 0.6]}, steps=2000, every=100)
-    ds = run_ensemble(cfg, {"particles.seed": [0, 1, 2, 3]})           # random arrays / starts
 
 Members differ in physical parameters (the differentiable keys of
 :data:`fluidbed_jax.sensitivity.PARAMETERS`: array leaves, so one compilation serves all values) and/or
-in their start (``particles.seed``: the initial positions drawn with that seed; shapes agree). The
+in their start (``particles.seed``). All members must give the same static scene: with spheres, the
+neighbour and contact capacities are sized from the initial positions, so different seeds usually
+give different scenes and are refused with that reason (as is ``particles.diameter``, which sizes
+the markers and cells). The
 members' states and parameters are stacked along a leading axis and the model's chunk is vmapped
 over it; the result is an :class:`xarray.Dataset` of the model's diagnostics with dimensions
 ``(member, time)`` and each varied key as a coordinate along ``member``.
@@ -62,6 +64,25 @@ def member_inputs(cfg: Config, members: dict):
     return scene, stack(states), stack(params)
 
 
+def _check_members_ok(states, diags: dict, step: int) -> None:
+    """Stop on what the run driver stops on: non-finite diagnostics, capacity overflow, escapes."""
+    from .simulate import SimulationError
+
+    bad = [name for name, x in diags.items() if not np.all(np.isfinite(x))]
+    if bad:
+        members = sorted({int(i) for name in bad for i in np.nonzero(~np.isfinite(diags[name]))[0]})
+        raise SimulationError(f"ensemble step {step}: non-finite {', '.join(bad)} in member(s) {members}")
+    ps = getattr(states, "particles", None)
+    if ps is not None:
+        over = np.nonzero(np.asarray(ps.overflow) != 0)[0]
+        if over.size:
+            raise SimulationError(f"ensemble step {step}: member(s) {over.tolist()} overflowed a neighbour or contact capacity; "
+                                  "run them one at a time (the run driver reallocates)")
+        esc = np.nonzero(np.any(np.asarray(ps.escaped), axis=-1))[0]
+        if esc.size:
+            raise SimulationError(f"ensemble step {step}: spheres of member(s) {esc.tolist()} left the box")
+
+
 def ensemble_chunk(scene, n: int):
     """jit ``(states, params) -> (states, diagnostics (member,))``: ``n`` steps of stacked members."""
     grid = scene.grid
@@ -96,9 +117,10 @@ def run_ensemble(cfg: Config, members: dict, steps: int | None = None, every: in
     compile_s = _time.perf_counter() - t0
     t0 = _time.perf_counter()
     series = []
-    for _ in range(n // k):
+    for c in range(n // k):
         states, d = compiled(states, params)
         series.append({name: np.asarray(x) for name, x in d.items()})
+        _check_members_ok(states, series[-1], (c + 1) * k)
     wall = _time.perf_counter() - t0
     names = list(series[0])
     steps_kept = k * np.arange(1, n // k + 1)

@@ -220,10 +220,13 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
             attrs = {k: g.attrs[k] for k in g.attrs}
     except (OSError, KeyError) as exc:
         raise RunFileError(f"restart file {str(path)!r}: not a fluidbed run file ({exc})") from None
+    raw = attrs.pop("checkpoint_format", 0)
     try:
-        fmt = int(np.asarray(attrs.pop("checkpoint_format", 0)).reshape(-1)[0])
+        fmt = int(np.asarray(raw).reshape(-1)[0])
     except (TypeError, ValueError, IndexError):
-        raise RunFileError(f"restart file {str(path)!r}: checkpoint_format {attrs['checkpoint_format']!r} is not an integer") from None
+        raise RunFileError(f"restart file {str(path)!r}: checkpoint_format {raw!r} is not an integer") from None
+    if fmt < 0:
+        raise RunFileError(f"restart file {str(path)!r}: checkpoint_format {fmt} is negative")
     try:
         arrays = upgrade_checkpoint(arrays, fmt)
     except RunFileError as exc:

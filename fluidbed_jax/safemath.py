@@ -48,6 +48,6 @@ def safe_asin(x):
 
 
 def safe_acos(x):
-    """``arccos`` for ``x < 1``, 0 at and beyond 1; finite gradient there."""
-    ok = x < 1.0
-    return jnp.where(ok, jnp.arccos(jnp.where(ok, x, 0.0)), 0.0)
+    """``arccos`` clipped to [-1, 1] (0 at and beyond 1, ``pi`` at and below -1); finite gradient there."""
+    inner = jnp.abs(x) < 1.0
+    return jnp.where(inner, jnp.arccos(jnp.where(inner, x, 0.0)), jnp.where(x >= 1.0, 0.0, np.pi))

@@ -459,7 +459,7 @@ class Model:
         make_step: ``scene -> step(state, params) -> state``, pure and jit-able.
         params: ``(cfg, scene) -> params`` pytree (physical numbers as array leaves).
         init: ``(cfg, scene, positions or None) -> state``.
-        fluid: ``state -> FluidState`` or ``None`` (the gas, resolved or volume-averaged).
+        fluid: ``state -> FluidState`` (DNS), ``GasState`` (CFD-DEM, volume-averaged) or ``None``.
         particles: ``state -> (pos, vel, omega)`` of the spheres, or ``None``.
         positions_field: the checkpoint field holding the sphere centres (they decide the
             capacities of a restarted scene), or ``None``.

@@ -18,7 +18,10 @@ one segment at a time: memory ~ (steps / segment + segment) states instead of ``
 Where gradients mean something: contacts, kernels and closures are differentiable (finite
 gradients at contact onset, kernel support edges and the Ergun/Wen–Yu switch); over long windows
 a fluidized bed is chaotic and the gradient of an instantaneous quantity grows exponentially with
-the horizon. Short horizons, averaged over an ensemble of start states, are the usable form there.
+the horizon. Short horizons are the usable form there (averaged over start states, e.g. seeds,
+by calling this per start). The initial state is built from the config and held fixed: keys that
+also shape it (the diameter of fixed IB spheres or of CFD-DEM particles, the inflow velocity
+without a start-up ramp) are refused.
 """
 
 from __future__ import annotations
@@ -110,6 +113,15 @@ def check_request(cfg: Config, objective: str, wrt, window=None, steps: int | No
         if par is None or kind not in par.models:
             allowed = ", ".join(k for k, p in PARAMETERS.items() if kind in p.models)
             raise ConfigError(f"--wrt {key!r}: not a differentiable parameter of a {kind} run; allowed: {allowed}")
+    # The initial state is built once from the config and held fixed; keys that also shape it would
+    # get a derivative without that dependence, so they are refused there.
+    for key in wrt:
+        if key == "particles.diameter" and kind in ("ib", "cfd-dem"):
+            raise ConfigError(f"--wrt particles.diameter: a {kind} run's initial state depends on the diameter "
+                              "(precomputed stencils / initial porosity), which the gradient holds fixed; not available")
+        if key == "boundary.inflow_velocity" and cfg.boundary.inflow_ramp_time == 0:
+            raise ConfigError("--wrt boundary.inflow_velocity: without boundary.inflow_ramp_time the initial state's inflow "
+                              "faces carry U0, which the gradient holds fixed; set an inflow ramp (> 0)")
     n = cfg.run.steps if steps is None else int(steps)
     if n < 1:
         raise ConfigError(f"--steps {n}: must be >= 1")
@@ -119,7 +131,7 @@ def check_request(cfg: Config, objective: str, wrt, window=None, steps: int | No
         raise ConfigError(f"--window {t0:g} {t1:g}: need 0 <= T0 < T1 (s)")
     if t0 >= t_end:
         raise ConfigError(f"--window {t0:g} {t1:g}: starts after the last step's time {t_end:g} s ({n} steps of {cfg.run.dt:g} s)")
-    return n, (t0, t1)
+    return n, (t0, min(t1, t_end))  # a window past the run's end is cut at it (reported so)
 
 
 def _segments(n: int, segment: int | None) -> tuple[int, int, int]:
@@ -127,7 +139,7 @@ def _segments(n: int, segment: int | None) -> tuple[int, int, int]:
     if segment is None:
         # about sqrt(n); a divisor of n where one is near (one compiled segment, no remainder)
         root = math.sqrt(n)
-        near = [d for d in range(max(1, int(root / 2)), int(2 * root) + 1) if n % d == 0]
+        near = [d for d in range(max(2, int(root / 2)), int(2 * root) + 1) if n % d == 0]
         segment = min(near, key=lambda d: abs(d - root)) if near else max(1, math.isqrt(n - 1) + 1)
     if segment <= 0 or segment >= n:
         return n, 1, 0
@@ -204,7 +216,8 @@ def sensitivity(cfg: Config, objective: str, wrt, window=None, steps: int | None
             (default about ``sqrt(steps)``; 0: store every step).
 
     Returns:
-        ``{"objective", "value", "gradient": {key: d value / d key}, "wall_s", "mode", "steps", "window"}``.
+        ``{"objective", "value", "gradient": {key: d value / d key}, "wall_s", "mode", "steps", "window"}``;
+        ``wall_s`` includes the compilation; ``window`` is the one used (cut at the run's end).
     """
     if mode not in ("reverse", "forward"):
         raise ConfigError(f"mode {mode!r}: allowed 'reverse' or 'forward'")

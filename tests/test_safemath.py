@@ -27,12 +27,13 @@ def test_finite_at_singular_points():
     assert float(sm.safe_sqrt(0.0)) == 0.0 and float(sm.safe_sqrt(-1.0)) == 0.0
     assert float(sm.safe_divide(1.0, 0.0)) == 0.0
     assert float(sm.safe_asin(1.5)) == np.pi / 2 and float(sm.safe_asin(-1.0)) == -np.pi / 2
-    assert float(sm.safe_acos(1.0)) == 0.0
+    assert float(sm.safe_acos(1.0)) == 0.0 and float(sm.safe_acos(-1.0)) == np.pi and float(sm.safe_acos(-1.5)) == np.pi
     grads = [
         jax.grad(sm.safe_sqrt)(0.0),
         jax.grad(sm.safe_divide, argnums=(0, 1))(1.0, 0.0),
         jax.grad(sm.safe_asin)(1.0),
         jax.grad(sm.safe_acos)(1.0),
+        jax.grad(sm.safe_acos)(-1.0),
         jax.grad(sm.safe_norm)(jnp.zeros(3)),
         jax.grad(sm.safe_hypot, argnums=(0, 1))(0.0, 0.0),
         jax.grad(sm.safe_ratio_positive, argnums=(0, 1))(1.0, 0.0),

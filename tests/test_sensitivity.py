@@ -57,7 +57,8 @@ def test_viscosity_gradient_of_decaying_taylor_green():
 BED = {
     "run": {"name": "sb", "steps": 8, "dt": 2e-5, "chunk": 8, "precision": "float64"},
     "domain": {"size": [0.003, 0.003, 0.006], "cells": [12, 12, 24]},
-    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": 0.5},
+    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": 0.5,
+                 "inflow_ramp_time": 1e-4},
     "particles": {"count": 1, "diameter": 1e-3, "init": "lattice", "region": [0.0009, 0.0009, 0.002, 0.0021, 0.0021, 0.0032]},
 }
 
@@ -114,3 +115,15 @@ def test_sensitivity_cli_json_and_bad_input(tmp_path, capsys):
     ):
         assert main(["sensitivity", str(path), *args]) == 2
         assert what in capsys.readouterr().err
+
+
+def test_keys_that_shape_the_start_are_refused():
+    """The gradient holds the initial state fixed, so keys the initial state depends on are refused:
+    the inflow velocity without a start-up ramp (the initial inflow faces carry it)."""
+    from fluidbed_jax.config import ConfigError
+    from fluidbed_jax.sensitivity import check_request
+
+    bed = {**BED, "boundary": {k: v for k, v in BED["boundary"].items() if k != "inflow_ramp_time"}}
+    with pytest.raises(ConfigError, match="inflow ramp"):
+        check_request(fb.load_config(bed), "particle_mean_force_z", ["boundary.inflow_velocity"])
+    assert check_request(fb.load_config(BED), "particle_mean_force_z", ["boundary.inflow_velocity"], window=(0, 1.0))[1] == (0.0, 8 * 2e-5)

@@ -88,10 +88,6 @@ def _quad_rule(n: int):
 _T, _WT = _quad_rule(_QUAD_POINTS)
 
 
-
-
-
-
 def _half_chord_integral(x, s, r):
     """``int_0^x sqrt(r^2 - t^2) dt`` for ``|x| <= r``, given ``s = sqrt(r^2 - x^2)``.
 
@@ -126,10 +122,6 @@ def _disc_quadrant_area(a, b, r):
     left = _half_chord_integral(A, s_a, r) + 0.25 * jnp.pi * r * r  # int_{-r}^{A} s
     inner = _half_chord_integral(jhi, s_j, r) + g_w  # int_{-w}^{jhi} s
     return (1.0 + sgn) * left + b * (jhi + w) - sgn * inner
-
-
-
-
 
 
 def _octant_column(a, b, c):
