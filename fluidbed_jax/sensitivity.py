@@ -83,9 +83,13 @@ _WALL_TWIN = {
 }
 
 
-def _leaves_of(cfg: Config, key: str):
+def _leaves_of(cfg: Config, key: str, wrt=()):
+    """The getter of the leaves ``key`` sets: with its wall twin when the config leaves the wall's
+    value at "same as the spheres" and the twin is not itself among the keys ``wrt``."""
     par = PARAMETERS[key]
     twin = _WALL_TWIN.get(key)
+    if twin is not None and f"particles.{twin[0]}" in wrt:
+        twin = None
 
     def get(p):
         out = list(par.leaves(p))
@@ -164,7 +168,7 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
         raise ConfigError(f"--window {t0:g} {t1:g}: no step ends inside it (dt = {dt:g} s)")
     weights = np.where(inside, 1.0 / inside.sum(), 0.0)
     seg, full, rest = _segments(n, segment)
-    getters = {k: _leaves_of(cfg, k) for k in wrt}
+    getters = {k: _leaves_of(cfg, k, wrt) for k in wrt}
     scales = {k: PARAMETERS[k].scale for k in wrt}
     theta0 = {k: float(getters[k](params0)[0]) / scales[k] for k in wrt}
     grid = scene.grid
