@@ -452,9 +452,18 @@ def _with_particles(state, ps):
     return dataclasses.replace(state, particles=ps)
 
 
+def _with_particle_scene(scene: Scene, pscene) -> Scene:
+    """The scene with new particle capacities, in every part that holds them (a CFD-DEM scene's
+    step reads its own copy)."""
+    scene = dataclasses.replace(scene, particles=pscene)
+    if scene.cfd_dem is not None:
+        scene = dataclasses.replace(scene, cfd_dem=dataclasses.replace(scene.cfd_dem, particles=pscene))
+    return scene
+
+
 def _reallocate(scene: Scene, state, failed):
     pscene, ps = reallocate(scene.particles, _particle_state(state), failed)
-    return dataclasses.replace(scene, particles=pscene), _with_particles(state, ps)
+    return _with_particle_scene(scene, pscene), _with_particles(state, ps)
 
 
 def _particle_snapshot(state):
@@ -491,7 +500,7 @@ def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
     scene = scene_from_config(cfg, positions=pos)
     caps = json.loads(attrs.get("particle_scene", "{}") or "{}")
     if scene.particles is not None and caps:
-        scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles, **caps))
+        scene = _with_particle_scene(scene, dataclasses.replace(scene.particles, **caps))
     return scene
 
 
