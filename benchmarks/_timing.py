@@ -1,7 +1,10 @@
 """Timing helpers: compile time apart from steady-state time, medians over repeats."""
 
 import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import jax
 
@@ -68,3 +71,15 @@ def interleaved_marginal(variants, rounds, short, long):
     med = {k: statistics.median(v) for k, v in step.items()}
     ratios = {a: {b: statistics.median([x / y for x, y in zip(step[a], step[b])]) for b in variants} for a in variants}
     return med, ratios, {k: statistics.median(v) for k, v in call.items()}, {k: fns[long][2] for k, fns in made.items()}
+
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def old_package(rev: str, where: Path) -> str:
+    """Extract revision ``rev``'s ``fluidbed_jax`` into ``where`` and make it importable as ``fluidbed_old``."""
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fluidbed_jax"], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(where)], input=tar, check=True)
+    (where / "fluidbed_jax").rename(where / "fluidbed_old")
+    sys.path.insert(0, str(where))
+    return "fluidbed_old"

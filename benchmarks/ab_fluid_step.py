@@ -14,7 +14,6 @@ and the median of the per-round ratios old / new.
 import argparse
 import importlib
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,17 +26,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _timing import old_package  # noqa: E402
 
 
 BED_BC = (("wall", "wall"), ("wall", "wall"), ("inflow", "outflow"))
-
-
-def old_package(rev: str, where: Path) -> str:
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fluidbed_jax"], check=True, capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(where)], input=tar, check=True)
-    (where / "fluidbed_jax").rename(where / "fluidbed_old")
-    sys.path.insert(0, str(where))
-    return "fluidbed_old"
 
 
 def build(pkg, shape, dtype, steps, poisson=None):

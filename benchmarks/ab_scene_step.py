@@ -16,25 +16,17 @@ import argparse
 import importlib
 import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def old_package(rev: str, where: Path) -> str:
-    tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fluidbed_jax"], check=True, capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(where)], input=tar, check=True)
-    (where / "fluidbed_jax").rename(where / "fluidbed_old")
-    sys.path.insert(0, str(where))
-    return "fluidbed_old"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from _timing import old_package  # noqa: E402
 
 
 def build(pkg: str, config: str, steps: int):
