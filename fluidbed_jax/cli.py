@@ -5,6 +5,8 @@
     fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N]
                          [--mode reverse|forward] [--segment S] [--json]
     fluidbed validate CASE [--option value ...] [--json]
+    fluidbed xdmf RUN.h5
+
 
 Bad input (config, arguments, files) prints one ``error:`` line and exits with status 2; a run that
 goes unstable prints the step and quantity and exits with status 1.
@@ -62,7 +64,19 @@ def _cmd_run(args) -> int:
     from .xdmf import write_xdmf
 
     xmf = write_xdmf(path)
-    print(f"  wrote {path}, {png} and {xmf} (ParaView: Xdmf3 reader)")
+    print(f"  wrote {path}, {png} and {xmf} (ParaView: Xdmf3 or XDMF reader)")
+    return 0
+
+
+def _cmd_xdmf(args) -> int:
+    from .io import RunFileError
+    from .xdmf import write_xdmf
+
+    try:
+        xmf = write_xdmf(args.run)
+    except RunFileError as exc:
+        return _fail(str(exc))
+    print(f"wrote {xmf} and {xmf.with_name(xmf.stem + '_mesh.h5')}")
     return 0
 
 
@@ -312,6 +326,8 @@ def build_parser():
     s.add_argument("--mode", choices=("reverse", "forward"), default="reverse")
     s.add_argument("--segment", type=int, default=None, help="steps per recomputed segment (default about sqrt(steps); 0: store all)")
     s.add_argument("--json", action="store_true", help='print {"objective", "value", "gradient", "wall_s"}')
+    x = sub.add_parser("xdmf", help="(re)write RUN.xmf and RUN_mesh.h5 for ParaView, e.g. after a run was stopped")
+    x.add_argument("run", help="run file (.h5)")
     v = sub.add_parser("validate", help="run a named validation case")
     vs = v.add_subparsers(dest="case", required=True, parser_class=_Parser)
     for name, (_, options) in CASES.items():
@@ -333,6 +349,8 @@ def main(argv=None) -> int:
         return _cmd_plan(args)
     if args.command == "sensitivity":
         return _cmd_sensitivity(args)
+    if args.command == "xdmf":
+        return _cmd_xdmf(args)
     return _cmd_validate(args)
 
 

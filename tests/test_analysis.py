@@ -2,6 +2,7 @@
 of a real (tiny) bed run: dataset, summary, figures, XDMF sidecar."""
 
 import math
+from pathlib import Path
 import xml.etree.ElementTree as ET
 
 import h5py
@@ -200,6 +201,10 @@ def test_xdmf_sidecar_points_at_real_datasets(tiny_run):
     root = ET.parse(xmf).getroot()
     times = root.findall(".//Time")
     assert len(times) == 3
+    # no HyperSlab (ParaView's Xdmf3 reader skips them) and every Polyvertex names its connectivity
+    assert not [e for e in root.iter("DataItem") if e.get("ItemType") == "HyperSlab"]
+    topo = [t for t in root.iter("Topology") if t.get("TopologyType") == "Polyvertex"]
+    assert len(topo) == 3 and all(t.find("DataItem") is not None for t in topo)
     refs = [e for e in root.iter("DataItem") if e.get("Format") == "HDF"]
     assert refs
     for e in refs:
@@ -210,3 +215,53 @@ def test_xdmf_sidecar_points_at_real_datasets(tiny_run):
     with h5py.File(d / "a_mesh.h5", "r") as f:
         xyz = f["u_xyz"][...].reshape(25, 18, 48, 3)
     np.testing.assert_allclose(xyz[3, 0, 0], [3 * 0.004 / 24, 0.5 * 0.003 / 18, 0.5 * 0.008 / 48], rtol=1e-6)
+
+
+def test_xdmf_loads_in_vtk_bit_identical_to_the_run_file(tiny_run, tmp_path, monkeypatch):
+    """VTK's XDMF reader (the one the ``vtk`` wheel ships) loads every field and every sphere
+    attribute of a snapshot equal to the run file, bit for bit, also after the run file, sidecar and
+    .xmf are moved together to another directory and read from a third one."""
+    vtk_xdmf = pytest.importorskip("vtkmodules.vtkIOXdmf2")
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as pipeline
+
+    d, res = tiny_run
+    xmf = write_xdmf(res["path"])
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for p in (Path(res["path"]), xmf, d / "a_mesh.h5"):
+        (moved / p.name).write_bytes(p.read_bytes())
+    monkeypatch.chdir(tmp_path)
+    reader = vtk_xdmf.vtkXdmfReader()
+    reader.SetFileName(str(moved / xmf.name))
+    reader.UpdateInformation()
+    times = reader.GetOutputInformation(0).Get(pipeline.TIME_STEPS())
+    assert len(times) == 3
+    with h5py.File(moved / "a.h5", "r") as f:
+        for i in (1, 2):
+            reader.UpdateTimeStep(times[i])
+            out = reader.GetOutputDataObject(0)
+            blocks = {out.GetMetaData(b).Get(out.NAME()).split("[")[0]: out.GetBlock(b) for b in range(out.GetNumberOfBlocks())}
+            assert set(blocks) == {"u", "v", "w", "p", "spheres"}
+            for k in ("u", "v", "w", "p"):
+                np.testing.assert_array_equal(vtk_to_numpy(blocks[k].GetPointData().GetArray(k)), f[k][i].ravel())
+            sph = blocks["spheres"]
+            assert sph.GetNumberOfCells() == 12
+            np.testing.assert_array_equal(vtk_to_numpy(sph.GetPoints().GetData()), f["particle_position"][i])
+            for k in ("particle_velocity", "particle_spin", "particle_force", "particle_torque"):
+                np.testing.assert_array_equal(vtk_to_numpy(sph.GetPointData().GetArray(k)), f[k][i])
+
+def test_xdmf_command_rewrites_the_sidecar_and_refuses_a_foreign_file(tiny_run, tmp_path, capsys):
+    from fluidbed_jax.cli import main
+
+    d, res = tiny_run
+    assert main(["xdmf", str(res["path"])]) == 0
+    assert (d / "a.xmf").is_file() and (d / "a_mesh.h5").is_file()
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f["data"] = np.zeros(3)
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(["xdmf", str(foreign)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "not a fluidbed run file" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
