@@ -11,7 +11,9 @@ Schema (root group; see docs/schema.md):
 
 Group ``checkpoint`` holds the complete state after the last finished chunk (overwritten in place after
 every chunk, only once the chunk is known to be finite), which ``--restart`` continues from.
-The file is opened and closed around every chunk, so a killed run keeps every finished chunk.
+The file is opened and closed around every chunk, so a killed run keeps every finished chunk; a
+kill between a chunk's records and its checkpoint leaves records past the checkpoint, which
+``--restart`` drops before it continues (the restarted file equals the uninterrupted run's bitwise).
 """
 
 from __future__ import annotations
@@ -234,6 +236,28 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
     if with_attrs:
         return arrays, config, attrs
     return arrays, config
+
+
+def drop_records_after(path: Path, step: int) -> int:
+    """Remove diagnostics and snapshots recorded after ``step`` (the checkpoint's step); returns how many.
+
+    A chunk's records are appended one after the other (diagnostics, snapshot, checkpoint), so a run
+    killed between them leaves records of a chunk whose checkpoint was never written. A restart
+    continues from the checkpoint and would record that chunk again: its stale records go first.
+    """
+    dropped = 0
+    with h5netcdf.File(path, "a") as f:
+        for dim, steps in ((DIAG_DIM, "diag_step"), (SNAPSHOT_DIM, "step")):
+            if steps not in f.variables:
+                continue
+            s = np.asarray(f.variables[steps][...])
+            keep = len(s)
+            while keep > 0 and s[keep - 1] > step:  # the trailing records past the checkpoint
+                keep -= 1
+            if keep < len(s):
+                f.resize_dimension(dim, keep)
+                dropped += len(s) - keep
+    return dropped
 
 
 def update_config(path: Path, config: dict) -> None:

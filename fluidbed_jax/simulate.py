@@ -349,6 +349,7 @@ def run(
         raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {total}")
     if restart is not None:
         io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
+        io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)
 
     def record(state, chunk_index, final, d):
         t, s = (float(x) for x in clock(state))

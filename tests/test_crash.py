@@ -1,0 +1,119 @@
+"""Crash safety: a run killed with SIGKILL keeps a readable file with every finished chunk, and
+``--restart`` from it gives the uninterrupted run's file bit for bit.
+
+The kill is real (the process gets SIGKILL, so no Python cleanup runs) and placed deterministically:
+``chunk`` kills while the third chunk is being computed; ``record`` kills after the third record's
+diagnostics and snapshot were appended but before its checkpoint was written, the one window where
+the file holds records past its checkpoint.
+"""
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+import fluidbed_jax as fb
+
+FLUID = {
+    "run": {"name": "k", "steps": 40, "dt": 1e-4, "chunk": 10, "snapshot_every": 2, "precision": "float64"},
+    "domain": {"size": [0.004, 0.003, 0.008], "cells": [8, 6, 16]},
+    "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": 0.5},
+}
+BED = {
+    "run": {"name": "k", "steps": 40, "dt": 1e-5, "chunk": 10, "snapshot_every": 2, "precision": "float32"},
+    "domain": {"size": [0.004, 0.003, 0.008], "cells": [24, 18, 48]},
+    "boundary": FLUID["boundary"],
+    "particles": {"count": 12, "region": [0, 0, 0, 0.004, 0.003, 0.004]},
+}
+
+KILLER = textwrap.dedent("""
+    import json, os, signal, sys
+    import fluidbed_jax as fb
+    from fluidbed_jax import io, simulate
+    cfg, out, mode = json.loads(sys.argv[1]), sys.argv[2], sys.argv[3]
+    calls = {"n": 0}
+    if mode == "restart":
+        fb.run(fb.load_config(cfg), restart=out)
+        sys.exit(0)
+    if mode == "chunk":
+        real = simulate.compiled_chunk
+        def killing_chunk(scene, n):
+            fn = real(scene, n)
+            def wrapped(s, p):
+                calls["n"] += 1
+                new = fn(s, p)  # dispatched: the kill lands while XLA computes the chunk
+                if calls["n"] == 3:
+                    os.kill(os.getpid(), signal.SIGKILL)
+                return new
+            return wrapped
+        simulate.compiled_chunk = killing_chunk
+    elif mode == "record":
+        real = io.write_checkpoint
+        def killing_checkpoint(*a, **k):
+            calls["n"] += 1
+            if calls["n"] == 3:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return real(*a, **k)
+        io.write_checkpoint = killing_checkpoint
+    fb.run(fb.load_config(cfg), out)
+""")
+
+
+def _contents(path):
+    """Every dataset of a run file (root and checkpoint), as numpy arrays."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: out.__setitem__(name, obj[...]) if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def _fluidbed(config, out, mode):
+    """Run ``KILLER`` in a fresh interpreter. Every run of a comparison gets one: a process that
+    has enabled x64 for an earlier float64 run traces a float32 run's Python-float constants
+    differently (1-ulp differences in diagnostics), so in-process references would not be bitwise."""
+    proc = subprocess.run([sys.executable, "-c", KILLER, json.dumps(config), str(out), mode], capture_output=True, text=True, timeout=600)
+    return proc
+
+
+def _killed_then_restarted(tmp_path, config, mode):
+    killed = tmp_path / "killed.h5"
+    proc = _fluidbed(config, killed, mode)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    # the file is readable and holds every finished chunk
+    checkpoint_step = 20 if mode == "chunk" else 10
+    with fb.open_run(killed) as ds:
+        recorded = ds["diag_step"].values.tolist()
+    assert recorded == [0, 10, 20]  # 'record': step 20 is recorded but not checkpointed
+    arrays, _ = fb.io.read_checkpoint(killed)
+    assert int(arrays["step"] if "step" in arrays else arrays["fluid_step"]) == checkpoint_step
+    for out, how in ((killed, "restart"), (tmp_path / "full.h5", "none")):
+        proc = _fluidbed(config, out, how)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    return _contents(killed), _contents(tmp_path / "full.h5")
+
+
+def _assert_same_file(got, want):
+    assert set(got) == set(want)
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+
+
+def test_sigkill_between_records_then_restart_is_bitwise(tmp_path):
+    """Killed between a chunk's snapshot and its checkpoint: the restart drops the stale records of
+    that chunk and the file ends equal to the uninterrupted run's (float64, gas only)."""
+    got, want = _killed_then_restarted(tmp_path, FLUID, "record")
+    _assert_same_file(got, want)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("mode", ["chunk", "record"])
+def test_sigkill_of_a_bed_run_then_restart_is_bitwise(tmp_path, precision, mode):
+    config = json.loads(json.dumps(BED))
+    config["run"]["precision"] = precision
+    got, want = _killed_then_restarted(tmp_path, config, mode)
+    _assert_same_file(got, want)
