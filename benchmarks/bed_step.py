@@ -51,7 +51,7 @@ def main(argv=None):
         arrays, _, attrs = io.read_checkpoint(a.src, with_attrs=True)
         arrays = simulate._add_sieve_walls(cfg, arrays)
         scene = simulate._restart_scene(cfg, arrays, attrs)
-        state = simulate.state_from_arrays(arrays, simulate._template(cfg, scene, arrays))
+        state = simulate.state_from_arrays(arrays, simulate._template(cfg, scene, arrays), io.fields_added_since(attrs.pop("checkpoint_format")))
     else:
         scene = scene_from_config(cfg)
         state = initial_state(cfg, scene)

@@ -154,10 +154,22 @@ def append_snapshot(path: Path, time: float, step: int, vel, p, particles: dict 
 # records its CHECKPOINT_FORMAT and CHECKPOINT_RENAMES[k] maps the names of format k to those of
 # format k + 1: a rename in the code bumps the format and adds its old -> new names here, and
 # every earlier file still restarts. Files without the attribute are format 0.
-CHECKPOINT_FORMAT = 1
+# CHECKPOINT_ADDED[k] names the state fields (by the last part of their name) that format k + 1
+# added; a restart from an earlier file starts them from the config's initial state.
+CHECKPOINT_FORMAT = 2
 CHECKPOINT_RENAMES: dict[int, dict[str, str]] = {
     0: {},  # format 1 only starts recording the format; the names are those of format 0
+    1: {},
 }
+CHECKPOINT_ADDED: dict[int, tuple[str, ...]] = {
+    0: (),
+    1: ("max_overlap",),  # the particle state's running largest overlap (reset every chunk)
+}
+
+
+def fields_added_since(fmt: int) -> tuple[str, ...]:
+    """Name suffixes of the state fields a checkpoint of format ``fmt`` lacks by design."""
+    return sum((CHECKPOINT_ADDED[k] for k in range(fmt, CHECKPOINT_FORMAT)), ())
 
 
 def upgrade_checkpoint(arrays: dict, fmt: int) -> dict:
@@ -233,6 +245,7 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
         arrays = upgrade_checkpoint(arrays, fmt)
     except RunFileError as exc:
         raise RunFileError(f"restart file {str(path)!r}: {exc}") from None
+    attrs["checkpoint_format"] = fmt
     if with_attrs:
         return arrays, config, attrs
     return arrays, config

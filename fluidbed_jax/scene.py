@@ -500,7 +500,7 @@ MODELS: dict[str, Model] = {
             lambda sc: make_bed_step(sc.grid, sc.dtype, sc.ib, sc.particles, hold_particle_mean=sc.hold_particle_mean, **_fluid_kw(sc)),
             lambda cfg, sc: BedParams(fluid=fluid_params_from_config(cfg, sc.dtype), particles=particle_params_from_config(cfg, sc.dtype)),
             _init_bed,
-            lambda st: st.fluid, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed"),
+            lambda st: st.fluid, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed", "contacts"),
         ),
         Model(
             "cfd-dem", CFDDEMState,
@@ -508,14 +508,14 @@ MODELS: dict[str, Model] = {
             lambda cfg, sc: CFDDEMParams(fluid=fluid_params_from_config(cfg, sc.dtype), particles=particle_params_from_config(cfg, sc.dtype),
                                          drag_scale=jnp.asarray(cfg.cfd_dem.drag_scale, sc.dtype)),
             _init_cfd_dem,
-            lambda st: st.gas, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed"),
+            lambda st: st.gas, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed", "contacts"),
         ),
         Model(
             "granular", GranularState,
             _granular_step,
             lambda cfg, sc: GranularParams(particles=particle_params_from_config(cfg, sc.dtype), dt=jnp.asarray(cfg.run.dt, sc.dtype)),
             _init_granular,
-            lambda st: None, lambda st: _sphere_triple(st.particles), "particles_pos", ("particles",),
+            lambda st: None, lambda st: _sphere_triple(st.particles), "particles_pos", ("particles", "contacts"),
         ),
     )
 }

@@ -73,10 +73,15 @@ PARTICLE_DIAGNOSTICS = (
     "bed_porosity",
 )
 BED_DIAGNOSTICS = ("pressure_drop",)
+CONTACT_DIAGNOSTICS = ("max_overlap",)
+# A free sphere's largest overlap / d beyond which a run stops: config validation refuses a contact
+# duration that lets a 1 m/s impact overlap 5 % of d; 10 % means impacts of ~2 m/s or more, where the
+# soft contact no longer approximates the hard-sphere collision it stands for.
+OVERLAP_CEILING = 0.10
 
 
 def diagnostic_names(scene: Scene) -> tuple:
-    groups = {"fluid": DIAGNOSTICS, "particles": PARTICLE_DIAGNOSTICS, "bed": BED_DIAGNOSTICS}
+    groups = {"fluid": DIAGNOSTICS, "particles": PARTICLE_DIAGNOSTICS, "bed": BED_DIAGNOSTICS, "contacts": CONTACT_DIAGNOSTICS}
     return sum((groups[g] for g in model_of(scene).diagnostics), ())
 
 
@@ -132,6 +137,9 @@ def diagnostics(state, params, grid) -> dict:
         force = getattr(state, "force", None)
         out["particle_mean_force_z"] = jnp.mean(force[:, 2]) if force is not None else jnp.zeros((), pos.dtype)
         out.update(bed_diagnostics(pos, vel, params, grid))
+        ps = _particle_state(state)
+        if ps is not None:
+            out["max_overlap"] = ps.max_overlap
         if fluid is not None and isinstance(state, (BedState, CFDDEMState)):
             # plane-mean pressure of the lowest cell layer minus that of the highest (p = 0 at the outflow)
             out["pressure_drop"] = jnp.mean(fluid.p[:, :, 0]) - jnp.mean(fluid.p[:, :, -1])
@@ -203,12 +211,19 @@ def state_arrays(state) -> dict:
     return {_leaf_name(path): leaf for path, leaf in leaves}
 
 
-def state_from_arrays(arrays: dict, template):
-    """Rebuild a state shaped like ``template`` (the config's initial state) from checkpoint arrays."""
+def state_from_arrays(arrays: dict, template, added: tuple = ()):
+    """Rebuild a state shaped like ``template`` (the config's initial state) from checkpoint arrays.
+
+    ``added``: name suffixes of fields newer than the checkpoint (:func:`io.fields_added_since`),
+    taken from the template.
+    """
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     out = []
     for path, leaf in leaves:
         name = _leaf_name(path)
+        if name not in arrays and any(name == a or name.endswith("_" + a) for a in added):
+            out.append(leaf)
+            continue
         if name not in arrays:
             raise io.RunFileError(f"checkpoint has no field {name}: it was written by another kind of scene")
         arr = np.asarray(arrays[name])
@@ -324,7 +339,7 @@ def run(
         _check_restart_compatible(cfg, stored)
         arrays = _add_sieve_walls(cfg, arrays)
         scene = _restart_scene(cfg, arrays, attrs)
-        state = state_from_arrays(arrays, _template(cfg, scene, arrays))
+        state = state_from_arrays(arrays, _template(cfg, scene, arrays), io.fields_added_since(attrs.pop("checkpoint_format")))
         path = Path(out) if out is not None else Path(restart)
         if path.resolve() != Path(restart).resolve():
             io.copy_run_file(restart, path)
@@ -377,6 +392,7 @@ def run(
             step_now = int(clock(state)[1])
             n = min(cfg.run.chunk, total - step_now)
             fn = compiled_chunk(scene, n)
+            state = _reset_max_overlap(state)
             tc = _time.perf_counter()
             new = fn(state, params)
             jax.block_until_ready(new)
@@ -417,6 +433,13 @@ def run(
                     f"with --restart). The run file keeps everything up to step {step_now}"
                 )
             d = {k: float(v) for k, v in diag_fn(new, params).items()}
+            if d.get("max_overlap", 0.0) > OVERLAP_CEILING:
+                raise SimulationError(
+                    f"sphere overlap {100 * d['max_overlap']:.3g} % of the diameter during steps {step_now}..{step_now + n} "
+                    f"(> {100 * OVERLAP_CEILING:g} %; max sphere speed {d['particle_max_speed']:.3g} m/s): the contacts are too soft "
+                    f"for these impact speeds; raise collisions.substeps or reduce run.dt. "
+                    f"The run file keeps everything up to step {step_now}"
+                )
             if scene.fluid and d["cfl"] > CFL_CEILING:
                 raise SimulationError(
                     f"CFL number {d['cfl']:.3g} > {CFL_CEILING} at step {int(clock(new)[1])} (max |u| = "
@@ -447,6 +470,13 @@ def run(
 
 def _particle_state(state):
     return getattr(state, "particles", None)
+
+
+def _reset_max_overlap(state):
+    ps = _particle_state(state)
+    if ps is None:
+        return state
+    return _with_particles(state, dataclasses.replace(ps, max_overlap=jnp.zeros_like(ps.max_overlap)))
 
 
 def _with_particles(state, ps):

@@ -211,3 +211,36 @@ def test_gradient_through_the_bed_step():
     fd = float((f(0.5 + 1e-3) - f(0.5 - 1e-3)) / 2e-3)
     assert ad != 0.0
     np.testing.assert_allclose(ad, fd, rtol=1e-6)
+
+
+def _wall_impact(tmp_path, speed, name):
+    """One sphere hitting the bottom wall at ``speed`` with a contact of 4 time steps."""
+    np.save(tmp_path / "x.npy", np.array([[0.002, 0.0015, 0.0006]]))  # 0.1 mm above the wall
+    cfg = _cfg(particles={"count": 1, "init": "file", "positions_file": str(tmp_path / "x.npy"), "velocity": [0.0, 0.0, -speed]},
+               fluid={"enabled": False}, collisions={"contact_substeps": 40}, run={"steps": 20, "chunk": 10, "dt": 1e-4})
+    return cfg, tmp_path / name
+
+
+def test_max_overlap_is_the_soft_contacts_peak():
+    """The ``max_overlap`` diagnostic of a wall impact at 0.3 m/s: the linear contact's peak overlap
+    v t_c / pi (3.8 % of d for t_c = 4 dt; a little less with e = 0.97's damping) sampled at step
+    starts, 4 per contact, so the largest sample is within pi/8 of the peak (>= cos(pi/8) = 0.92)."""
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        cfg, out = _wall_impact(Path(d), 0.3, "ok.h5")
+        fb.run(cfg, out)
+        with fb.open_run(out) as ds:
+            m = ds["max_overlap"].values
+    peak = 0.3 * 4e-4 / np.pi / 1e-3
+    assert 0.92 * peak <= m[1] <= 1.0 * peak and m[2] == 0.0  # reset: the second chunk has no contact
+
+
+def test_too_soft_contact_stops_the_run(tmp_path):
+    """The same impact at 3 m/s overlaps ~38 % of d: the run stops with the overlap and the steps."""
+    cfg, out = _wall_impact(tmp_path, 3.0, "soft.h5")
+    with pytest.raises(fb.simulate.SimulationError, match=r"sphere overlap .* % of the diameter during steps 0\.\.10"):
+        fb.run(cfg, out)
+    with fb.open_run(out) as ds:
+        assert ds["diag_step"].values.tolist() == [0]

@@ -160,6 +160,7 @@ def make_advance(scene: ParticleScene):
             wgap0 = sp @ normals.T + offsets[None, :] - sg(R)[:, None]  # (N, W)
             overlap = jnp.maximum(overlap, jnp.max(-wgap0, axis=1))
         u = speed + (math.pi * n_sub / (n_c * dt)) * overlap
+        max_overlap = jnp.maximum(state.max_overlap, jnp.max(overlap / (2.0 * sg(R))))
         floor = 0.01 * scene.radius_max
         s = jnp.maximum(scene.margin_factor * dt * (jnp.max(u) + jnp.max(amag) * dt), floor)
         bits = state.overflow | _bit(jnp.max(sg(R)) > scene.radius_max * (1.0 + 1e-12), "radius")
@@ -322,6 +323,7 @@ def make_advance(scene: ParticleScene):
             pos=pos, vel=vel, omega=omega, nbr=nbr, nbr_pos=nbr_pos, age=hist[0], impact=hist[1], spring=hist[2],
             normal=hist[3], wall_age=wall_age, wall_impact=wall_impact, wall_spring=wall_spring,
             escaped=state.escaped | outside, overflow=bits, contacts=jnp.stack([n_close, n_wclose]),
+            max_overlap=max_overlap,
         )  # fmt: skip
 
     return advance
@@ -457,6 +459,7 @@ def init_state(scene: ParticleScene, pos, vel=None, omega=None, dtype=None) -> P
         normal=jnp.zeros((N, K, 3), dtype),
         wall_age=jnp.zeros((N, W), jnp.int32), wall_impact=jnp.zeros((N, W, 3), dtype), wall_spring=jnp.zeros((N, W, 3), dtype),
         escaped=jnp.zeros((N,), bool), overflow=jnp.asarray(bits, jnp.int32), contacts=jnp.zeros((2,), jnp.int32),
+        max_overlap=jnp.zeros((), dtype),
     )  # fmt: skip
 
 

@@ -159,6 +159,8 @@ class ParticleState(eqx.Module):
     # also a sphere whose IB markers' kernel support reaches an outflow face (coupled.py)
     overflow: jnp.ndarray  # () int32 bit mask, see OVERFLOW_BITS
     contacts: jnp.ndarray  # (2,) int32: close pairs and sphere–wall candidates in the last step
+    max_overlap: jnp.ndarray  # () largest overlap / d (sphere–sphere or sphere–wall) at a step start since
+    # the last reset (the run driver resets it every chunk): the run-time check of the contact stiffness
 
 
 class ParticleParams(eqx.Module):
