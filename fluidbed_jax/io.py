@@ -71,7 +71,12 @@ def create_run_file(path: Path, grid: Grid, config: dict, dtype, diag_names, *, 
     path = Path(path)
     if path.exists():
         raise RunFileError(f"output {str(path)!r} exists: choose another --out, pass --overwrite, or --restart from it")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(path.parent, os.W_OK):
+            raise PermissionError(f"directory {str(path.parent)!r} is not writable")
+    except OSError as exc:
+        raise RunFileError(f"output {str(path)!r}: cannot be written ({exc})") from None
     dtype = np.dtype(dtype)
     tmp = path.with_name(path.name + ".partial")
     with h5netcdf.File(tmp, "w") as f:
@@ -298,11 +303,18 @@ def open_run(path) -> xr.Dataset:
     if not path.is_file():
         raise RunFileError(f"run file {str(path)!r}: not found")
     try:
-        return xr.open_dataset(path, engine="h5netcdf")
+        ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
     except (OSError, ValueError) as exc:
         raise RunFileError(f"run file {str(path)!r}: cannot be read as a fluidbed run ({exc})") from None
+    if "config" not in ds.attrs or DIAG_DIM not in ds.dims:
+        ds.close()
+        raise RunFileError(f"run file {str(path)!r}: not a fluidbed run file (no stored config or diagnostics)")
+    return ds
 
 
 def run_config(ds: xr.Dataset) -> dict:
     """The config dict stored in a run's attrs."""
-    return json.loads(ds.attrs["config"])
+    try:
+        return json.loads(ds.attrs["config"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RunFileError(f"run file: no readable stored config ({exc!r})") from None

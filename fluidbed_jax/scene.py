@@ -99,15 +99,67 @@ def particle_faces(cfg: Config):
     return tuple((f[0], "wall" if cfg.bc[a][1] == "outflow" else f[1]) for a, f in enumerate(faces))
 
 
-def load_positions(path: str, n: int) -> np.ndarray:
+# A positions file may hold a settled packing, whose contacts overlap by ~1e-4 d under the bed's
+# weight; more than this fraction of d (between spheres, or with a wall) is refused.
+POSITIONS_OVERLAP_TOLERANCE = 0.01
+
+
+def load_positions(path: str, n: int, cfg: Config | None = None) -> np.ndarray:
+    """Sphere centres (m) from a ``.npy``, ``.csv`` or whitespace-separated text file.
+
+    With ``cfg``, also checked against its box: finite, each centre inside, and no sphere overlapping
+    another or a wall by more than :data:`POSITIONS_OVERLAP_TOLERANCE` of its diameter (minimum
+    image along periodic axes).
+    """
     p = Path(path)
     try:
         x = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, ndmin=2, delimiter="," if p.suffix == ".csv" else None)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         raise ConfigError(f"particles.positions_file = {path!r}: cannot be read ({exc})") from None
-    if x.shape != (n, 3):
-        raise ConfigError(f"particles.positions_file = {path!r}: holds an array of shape {x.shape}; particles.count needs ({n}, 3)")
+    if getattr(x, "shape", None) != (n, 3) or not np.issubdtype(np.asarray(x).dtype, np.number):
+        raise ConfigError(f"particles.positions_file = {path!r}: holds an array of shape {getattr(x, 'shape', '?')}; "
+                          f"particles.count = {n} needs ({n}, 3) numbers")
+    x = np.asarray(x, np.float64)
+    if cfg is not None:
+        _check_positions(path, x, cfg)
     return x
+
+
+def _check_positions(path: str, x: np.ndarray, cfg: Config) -> None:
+    from scipy.spatial import cKDTree
+
+    what = f"particles.positions_file = {path!r}"
+    bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
+    if bad.size:
+        raise ConfigError(f"{what}: row(s) {bad[:10].tolist()} are not finite")
+    R = cfg.particles.diameter / 2
+    tol = POSITIONS_OVERLAP_TOLERANCE * 2 * R
+    L = np.asarray(cfg.domain.size, float)
+    faces = faces_from_bc(cfg.bc)
+    per = np.array([f[0] == PERIODIC for f in faces])
+    for a in range(3):
+        if per[a]:
+            continue
+        lo = R - tol if faces[a][0] == "wall" else 0.0
+        hi = L[a] - (R - tol if faces[a][1] == "wall" else 0.0)
+        out = np.flatnonzero((x[:, a] < lo) | (x[:, a] > hi))
+        if out.size:
+            raise ConfigError(
+                f"{what}: sphere(s) {out[:10].tolist()} lie outside the box along {'xyz'[a]} (centres must be within "
+                f"[{1e3 * lo:.4g}, {1e3 * hi:.4g}] mm: the box of domain.size, one radius from each wall)"
+            )
+    # minimum image on periodic axes; bounded axes get a box three times larger, so nothing wraps
+    box = np.where(per, L, 3.0 * L)
+    pairs = cKDTree(np.where(per, np.mod(x, L), x + L) % box, boxsize=box).query_pairs(2 * R - tol, output_type="ndarray")
+    if len(pairs):
+        i, j = pairs[0]
+        d = x[i] - x[j]
+        d = np.where(per, d - L * np.round(d / L), d)
+        raise ConfigError(
+            f"{what}: {len(pairs)} pair(s) of spheres overlap by more than {100 * POSITIONS_OVERLAP_TOLERANCE:g} % of the "
+            f"diameter (e.g. spheres {int(i)} and {int(j)}, {1e3 * np.linalg.norm(d):.4g} mm apart, diameter "
+            f"{1e3 * 2 * R:.4g} mm)"
+        )
 
 
 def initial_positions(cfg: Config) -> np.ndarray:
@@ -151,7 +203,7 @@ def _placed_positions(cfg: Config) -> np.ndarray:
     # inside a sub-region the region's faces act as walls for placement
     rfaces = tuple(faces[a] if (lo[a] == 0.0 and abs(hi[a] - cfg.domain.size[a]) < 1e-12 * hi[a]) else ("wall", "wall") for a in range(3))
     if pt.init == "file":
-        return load_positions(pt.positions_file, n)
+        return load_positions(pt.positions_file, n, cfg)
     if pt.init == "lattice":
         try:
             x = lattice_positions(n, R, size, rfaces, spacing=pt.lattice_spacing, seed=pt.seed)

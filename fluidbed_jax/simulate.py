@@ -334,6 +334,8 @@ def run(
         summary dict: ``path``, ``steps``, ``wall_s``, ``compile_s``, ``steps_per_s``, final diagnostics.
     """
     cfg = load_config(config)
+    if out is not None and Path(out).suffix not in (".h5", ".nc"):
+        raise io.RunFileError(f"output {str(out)!r}: must end with .h5 or .nc")
     if restart is not None:
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)

@@ -187,10 +187,13 @@ def test_unwritable_output_directory(tmp_path):
         ro.chmod(stat.S_IRWXU)
 
 
-def test_output_in_a_missing_directory_or_not_h5(tmp_path):
+def test_output_that_is_not_h5_or_exists(tmp_path):
     (tmp_path / "c.toml").write_text(_toml(GOOD))
-    _assert_refused(*_cli(["run", "c.toml", "--out", "nowhere/o.h5", "--no-progress"], tmp_path), "nowhere")
     _assert_refused(*_cli(["run", "c.toml", "--out", "o.txt", "--no-progress"], tmp_path), "o.txt")
+    (tmp_path / "o.h5").write_bytes(b"precious")
+    _assert_refused(*_cli(["run", "c.toml", "--out", "o.h5", "--no-progress"], tmp_path), "o.h5", "exists")
+    (tmp_path / "d.h5").mkdir()
+    _assert_refused(*_cli(["run", "c.toml", "--out", "d.h5", "--no-progress"], tmp_path), "d.h5")
 
 
 def test_bad_arguments(tmp_path):
@@ -201,3 +204,9 @@ def test_bad_arguments(tmp_path):
                  ["sensitivity", "c.toml", "--objective", "kinetic_energy", "--wrt", "fluid.nope"]):
         code, lines = _cli(argv, tmp_path)
         assert code == 2 and len(lines) == 1 and lines[0].startswith("error:"), (argv, lines)
+
+
+def test_output_below_a_file(tmp_path):
+    """An output whose directory cannot be made (a file stands in its way): refused, nothing written."""
+    (tmp_path / "c.toml").write_text(_toml(GOOD))
+    _assert_refused(*_cli(["run", "c.toml", "--out", "c.toml/o.h5", "--no-progress"], tmp_path), "c.toml/o.h5")
