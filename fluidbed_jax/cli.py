@@ -3,7 +3,8 @@
     fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress]
     fluidbed plan CONFIG
     fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N]
-                         [--mode reverse|forward] [--segment S] [--json]
+                         [--mode reverse|forward] [--segment S] [--checkpointing segments|recursive|store]
+                         [--checkpoints C] [--json]
     fluidbed validate CASE [--option value ...] [--json]
     fluidbed xdmf RUN.h5
 
@@ -275,8 +276,10 @@ def _cmd_sensitivity(args) -> int:
 
     try:
         cfg = load_config(args.config)
+        if args.checkpoints is not None and args.checkpoints < 1:
+            raise ConfigError(f"--checkpoints {args.checkpoints}: must be >= 1")
         out = sensitivity(cfg, args.objective, args.wrt, window=args.window, steps=args.steps, mode=args.mode,
-                          segment=args.segment)
+                          segment=args.segment, checkpointing=args.checkpointing, checkpoints=args.checkpoints)
     except ConfigError as exc:
         return _fail(str(exc))
     if args.json:
@@ -325,6 +328,9 @@ def build_parser():
     s.add_argument("--steps", type=int, default=None, help="steps to run (default run.steps)")
     s.add_argument("--mode", choices=("reverse", "forward"), default="reverse")
     s.add_argument("--segment", type=int, default=None, help="steps per recomputed segment (default about sqrt(steps); 0: store all)")
+    s.add_argument("--checkpointing", choices=("segments", "recursive", "store"), default="segments",
+                   help="reverse-mode memory: jax.checkpoint segments, diffrax's RecursiveCheckpointAdjoint, or every step stored")
+    s.add_argument("--checkpoints", type=int, default=None, help="stored states for --checkpointing recursive (default diffrax's)")
     s.add_argument("--json", action="store_true", help='print {"objective", "value", "gradient", "wall_s"}')
     x = sub.add_parser("xdmf", help="(re)write RUN.xmf and RUN_mesh.h5 for ParaView, e.g. after a run was stopped")
     x.add_argument("run", help="run file (.h5)")

@@ -31,6 +31,7 @@ import math
 import time
 from typing import Callable
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -150,11 +151,68 @@ def _segments(n: int, segment: int | None) -> tuple[int, int, int]:
     return segment, n // segment, n % segment
 
 
-def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | None = None, segment: int | None = None):
+class _StepSolver(diffrax.AbstractSolver):
+    """A diffrax solver whose step is one call of a model's time stepper: ``y = (state, objective
+    sum, step index)``, the vector field unused. It lets diffrax's :class:`RecursiveCheckpointAdjoint`
+    (online binomial checkpointing, Stumm & Walther 2010) drive the rollout; the result is the
+    rollout's, bit for bit (one call per step, fixed step size)."""
+
+    step_fn: Callable = eqx.field(static=True)
+    term_structure = diffrax.AbstractTerm
+    interpolation_cls = diffrax.LocalLinearInterpolation
+
+    def order(self, terms):
+        return 1
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        y1 = self.step_fn(y0, args)
+        return y1, None, dict(y0=y0, y1=y1), None, diffrax.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):  # pragma: no cover - no vector field
+        raise NotImplementedError
+
+
+CHECKPOINTING = ("segments", "recursive", "store")
+def _float_codec(template, dtype):
+    """``(encode, decode)`` between a pytree and one whose integer and boolean leaves are stored as
+    floats of ``dtype`` (exact up to 2^24 in float32, 2^53 in float64; the layout is fixed by ``template``)."""
+    kinds = [jnp.asarray(x).dtype for x in jax.tree.leaves(template)]
+    treedef = jax.tree.structure(template)
+
+    def enc(x):
+        x = jnp.asarray(x)
+        return x.astype(dtype) if (x.dtype == jnp.bool_ or jnp.issubdtype(x.dtype, jnp.integer)) else x
+
+    def dec(y):
+        out = []
+        for x, kind in zip(jax.tree.leaves(y), kinds):
+            if kind == jnp.bool_:
+                out.append(jax.lax.stop_gradient(x) > 0.5)
+            elif jnp.issubdtype(kind, jnp.integer):
+                out.append(jnp.round(jax.lax.stop_gradient(x)).astype(kind))
+            else:
+                out.append(x)
+        return jax.tree.unflatten(treedef, out)
+
+    return (lambda tree: jax.tree.map(enc, tree)), dec
+
+
+def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | None = None, segment: int | None = None,
+                   checkpointing: str = "segments", checkpoints: int | None = None):
     """``(f, theta0)``: ``f(theta) -> scalar``, ``theta`` a dict ``key -> value`` (SI, the config's units).
 
     ``f`` is pure and jit-able; differentiate it with :func:`jax.grad`, :func:`jax.jvp` or vmap it.
+    ``checkpointing``: ``"segments"`` (``jax.checkpoint`` per segment of ``segment`` steps),
+    ``"store"`` (every step kept) or ``"recursive"`` (diffrax's ``RecursiveCheckpointAdjoint`` with
+    ``checkpoints`` stored states, default diffrax's; reverse mode only).
     """
+    if checkpointing not in CHECKPOINTING:
+        raise ConfigError(f"checkpointing {checkpointing!r}: allowed {', '.join(CHECKPOINTING)}")
+    if checkpointing == "store":
+        segment = 0
     n, (t0, t1) = check_request(cfg, objective, wrt, window, steps)
     scene = scene_from_config(cfg)
     step = make_step(scene)
@@ -188,12 +246,43 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
 
         return jax.checkpoint(run) if seg < n else run
 
-    def f(theta):
+    def with_theta(theta):
         p = params0
         for k in wrt:
             leaves = getters[k]
             value = jnp.asarray(theta[k]) * scales[k]
             p = eqx.tree_at(leaves, p, [jnp.broadcast_to(value, jnp.shape(x)).astype(jnp.result_type(x)) for x in leaves(p)])
+        return p
+
+    if checkpointing == "recursive":
+        # diffrax casts every leaf of y to the time's floating dtype: integer and boolean state leaves
+        # (step counters, neighbour lists, flags) travel as floats of the state's precision, and the
+        # time is given in that precision so that no float leaf is promoted
+        encode, decode = _float_codec((state0, jnp.zeros((), jnp.int32)), state0_dtype)
+        if n >= 2 ** (24 if jnp.dtype(state0_dtype) == jnp.float32 else 53):
+            raise ConfigError(f"checkpointing 'recursive': {n} steps exceed the exactly representable step count")
+
+        def one_step(y, p):
+            acc, (s, k) = y[0], decode(y[1])
+            s = step(s, p)
+            return acc + jnp.asarray(weights, state0_dtype)[k] * observe(s, p), encode((s, k + 1))
+
+        solver = _StepSolver(one_step)
+
+        def f_recursive(theta):
+            y0 = (jnp.zeros((), state0_dtype), encode((state0, jnp.zeros((), jnp.int32))))
+            sol = diffrax.diffeqsolve(
+                diffrax.ODETerm(lambda t, y, a: y), solver, t0=jnp.asarray(0, state0_dtype), t1=jnp.asarray(n, state0_dtype),
+                dt0=jnp.asarray(1, state0_dtype), y0=y0, args=with_theta(theta),
+                saveat=diffrax.SaveAt(t1=True), stepsize_controller=diffrax.ConstantStepSize(), max_steps=n,
+                adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=checkpoints), throw=False,
+            )
+            return sol.ys[0][-1]
+
+        return f_recursive, theta0
+
+    def f(theta):
+        p = with_theta(theta)
         acc0 = jnp.zeros((), state0_dtype)
         carry = (state0, acc0)
         w = jnp.asarray(weights, state0_dtype)
@@ -209,7 +298,7 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
 
 
 def sensitivity(cfg: Config, objective: str, wrt, window=None, steps: int | None = None, *, mode: str = "reverse",
-                segment: int | None = None) -> dict:
+                segment: int | None = None, checkpointing: str = "segments", checkpoints: int | None = None) -> dict:
     """The objective's value and its gradient with respect to the keys ``wrt``.
 
     Args:
@@ -217,7 +306,8 @@ def sensitivity(cfg: Config, objective: str, wrt, window=None, steps: int | None
         wrt: config keys of :data:`PARAMETERS`. window: ``(t0, t1)`` s (default: the whole run).
         steps: steps to run (default ``run.steps``). mode: ``"reverse"`` (one backward pass for all
             keys) or ``"forward"`` (one ``jvp`` per key). segment: steps per recomputed segment
-            (default about ``sqrt(steps)``; 0: store every step).
+            (default about ``sqrt(steps)``; 0: store every step). checkpointing, checkpoints: see
+            :func:`make_objective` (``"recursive"`` is reverse mode only).
 
     Returns:
         ``{"objective", "value", "gradient": {key: d value / d key}, "wall_s", "mode", "steps", "window"}``;
@@ -225,8 +315,10 @@ def sensitivity(cfg: Config, objective: str, wrt, window=None, steps: int | None
     """
     if mode not in ("reverse", "forward"):
         raise ConfigError(f"mode {mode!r}: allowed 'reverse' or 'forward'")
+    if mode == "forward" and checkpointing == "recursive":
+        raise ConfigError("checkpointing 'recursive' is reverse mode only: use mode 'reverse', or 'segments' for forward mode")
     n, win = check_request(cfg, objective, wrt, window, steps)
-    f, theta0 = make_objective(cfg, objective, wrt, win, n, segment)
+    f, theta0 = make_objective(cfg, objective, wrt, win, n, segment, checkpointing, checkpoints)
     dtype = jnp.float64 if cfg.run.precision == "float64" else jnp.float32
     theta = {k: jnp.asarray(v, dtype) for k, v in theta0.items()}
     t0 = time.perf_counter()

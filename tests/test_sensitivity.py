@@ -52,6 +52,12 @@ def test_viscosity_gradient_of_decaying_taylor_green():
     assert g == pytest.approx(_central_difference(f, theta, "fluid.viscosity", 1e-4), rel=1e-6)
     assert fwd["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
     assert stored["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
+    # diffrax's RecursiveCheckpointAdjoint driving the same steps: the same value and gradient
+    rec = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], checkpointing="recursive", checkpoints=5)
+    assert rec["value"] == pytest.approx(rev["value"], rel=1e-13)
+    assert rec["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
+    with pytest.raises(fb.ConfigError, match="reverse mode only"):
+        sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], mode="forward", checkpointing="recursive")
 
 
 BED = {
