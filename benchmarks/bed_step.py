@@ -49,9 +49,7 @@ def main(argv=None):
     cfg = load_config(a.config)
     if a.src:
         arrays, _, attrs = io.read_checkpoint(a.src, with_attrs=True)
-        arrays = simulate._add_sieve_walls(cfg, arrays)
-        scene = simulate._restart_scene(cfg, arrays, attrs)
-        state = simulate.state_from_arrays(arrays, simulate._template(cfg, scene, arrays), io.fields_added_since(attrs.pop("checkpoint_format")))
+        scene, state = simulate._restart_state(cfg, arrays, attrs)
     else:
         scene = scene_from_config(cfg)
         state = initial_state(cfg, scene)

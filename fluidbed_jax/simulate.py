@@ -339,9 +339,7 @@ def run(
     if restart is not None:
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)
-        arrays = _add_sieve_walls(cfg, arrays)
-        scene = _restart_scene(cfg, arrays, attrs)
-        state = state_from_arrays(arrays, _template(cfg, scene, arrays), io.fields_added_since(attrs.pop("checkpoint_format")))
+        scene, state = _restart_state(cfg, arrays, attrs)
         path = Path(out) if out is not None else Path(restart)
         if path.resolve() != Path(restart).resolve():
             io.copy_run_file(restart, path)
@@ -535,6 +533,25 @@ def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
     if scene.particles is not None and caps:
         scene = _with_particle_scene(scene, dataclasses.replace(scene.particles, **caps))
     return scene
+
+
+def _restart_state(cfg: Config, arrays: dict, attrs: dict):
+    arrays = _add_sieve_walls(cfg, arrays)
+    scene = _restart_scene(cfg, arrays, attrs)
+    added = io.fields_added_since(attrs.get("checkpoint_format", io.CHECKPOINT_FORMAT))
+    return scene, state_from_arrays(arrays, _template(cfg, scene, arrays), added)
+
+
+def checkpoint_state(path, changes: dict | None = None) -> tuple[Config, Scene, object]:
+    """``(config, scene, state)`` of a run file's checkpoint: the state a ``--restart`` continues
+    from, e.g. a fluidized start for short-horizon gradients. ``changes``: dotted config keys to
+    override (e.g. ``{"run.precision": "float64"}``: the state is cast to the new precision)."""
+    arrays, stored, attrs = io.read_checkpoint(path, with_attrs=True)
+    cfg = load_config(stored)
+    if changes:
+        cfg = cfg.replace(changes)
+    scene, state = _restart_state(cfg, arrays, attrs)
+    return cfg, scene, state
 
 
 def _template(cfg: Config, scene: Scene, arrays: dict):

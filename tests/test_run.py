@@ -214,3 +214,18 @@ def test_checkpoint_names_are_versioned(tmp_path, cfg, monkeypatch):
         f["checkpoint"].attrs["checkpoint_format"] = io.CHECKPOINT_FORMAT + 1
     with pytest.raises(io.RunFileError, match="newer than this fluidbed_jax"):
         read_checkpoint(tmp_path / "c.h5")
+
+
+def test_checkpoint_state_continues_like_a_restart(tmp_path, cfg):
+    """``checkpoint_state`` gives the config, scene and state of a run file's checkpoint: advanced in
+    memory by the remaining steps it equals the uninterrupted run bitwise."""
+    fb.run(cfg, tmp_path / "full.h5")
+    fb.run(cfg.replace({"run.steps": 20}), tmp_path / "half.h5")
+    stored, scene, state = simulate.checkpoint_state(tmp_path / "half.h5")
+    assert stored.run.steps == 20 and int(simulate.clock(state)[1]) == 20
+    state = simulate.advance(scene, state, simulate.params_from_config(stored, scene), 20, chunk=10)
+    want, _ = read_checkpoint(tmp_path / "full.h5")
+    got = simulate.state_arrays(state)
+    assert set(got) == set(want)
+    for k in want:
+        np.testing.assert_array_equal(np.asarray(got[k]), want[k], err_msg=k)
