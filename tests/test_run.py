@@ -229,3 +229,20 @@ def test_checkpoint_state_continues_like_a_restart(tmp_path, cfg):
     assert set(got) == set(want)
     for k in want:
         np.testing.assert_array_equal(np.asarray(got[k]), want[k], err_msg=k)
+
+
+def test_cfl_above_one_stops_the_run(tmp_path):
+    """A uniform flow accelerated by a body force a in a periodic box reaches u = a t: with dt/h =
+    1/125 s/m the CFL number u dt / h passes 1 at u = 125 m/s (t = 0.125 s, step 125), so the chunk
+    of steps 120..130 stops the run, naming the CFL number; the file keeps the chunks before."""
+    cfg = fb.load_config({
+        "run": {"name": "c", "steps": 200, "dt": 1e-3, "chunk": 10, "precision": "float64"},
+        "domain": {"size": [1.0, 1.0, 1.0], "cells": [8, 8, 8]},
+        "boundary": {a: "periodic" for a in ("x_lo", "x_hi", "y_lo", "y_hi", "z_lo", "z_hi")},
+        "fluid": {"density": 1.0, "viscosity": 1e-3, "body_force": [1000.0, 0.0, 0.0]},
+        "numerics": {"velocity_scale": 1.0},
+    })
+    with pytest.raises(simulate.SimulationError, match=r"CFL number 1\.04 > 1\.0 at step 130"):
+        fb.run(cfg, tmp_path / "c.h5")
+    with fb.open_run(tmp_path / "c.h5") as ds:
+        assert int(ds["diag_step"][-1]) == 120
