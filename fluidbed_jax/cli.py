@@ -7,6 +7,7 @@
                          [--checkpoints C] [--json]
     fluidbed validate CASE [--option value ...] [--json]
     fluidbed xdmf RUN.h5
+    fluidbed sweep CONFIG --set KEY=V1,V2,... [--set ...] [--steps N] [--every K] [--out PATH] [--overwrite] [--json]
 
 
 Bad input (config, arguments, files) prints one ``error:`` line and exits with status 2; a run that
@@ -66,6 +67,83 @@ def _cmd_run(args) -> int:
 
     xmf = write_xdmf(path)
     print(f"  wrote {path}, {png} and {xmf} (ParaView: Xdmf3 or XDMF reader)")
+    return 0
+
+
+def _parse_sets(items) -> dict:
+    from .config import Config, ConfigError
+
+    schema = Config().to_dict()
+    sets = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        sec, _, name = key.partition(".")
+        if not sep or not values:
+            raise ConfigError(f"--set {item!r}: expected KEY=V1,V2,... (e.g. boundary.inflow_velocity=0.4,0.5)")
+        if sec not in schema or name not in schema[sec]:
+            raise ConfigError(f"--set {item!r}: unknown config key {key!r}")
+        kind = type(schema[sec][name])
+        if kind is list:
+            raise ConfigError(f"--set {key}: a list-valued key cannot be swept from the command line")
+        out = []
+        for v in values.split(","):
+            try:
+                out.append({"true": True, "false": False}[v.lower()] if kind is bool else kind(v))
+            except (KeyError, ValueError):
+                raise ConfigError(f"--set {key}: value {v!r} is not a {kind.__name__}") from None
+        if key in sets:
+            raise ConfigError(f"--set {key}: given twice")
+        sets[key] = out
+    return sets
+
+
+def _cmd_sweep(args) -> int:
+    from .config import ConfigError, load_config
+    from .sweep import members_of, sweep
+
+    try:
+        cfg = load_config(args.config)
+        sets = _parse_sets(args.set)
+        out = Path(args.out) if args.out else Path("runs") / f"{cfg.run.name}_sweep.h5"
+        if out.suffix not in (".h5", ".nc"):
+            raise ConfigError(f"--out {str(out)!r}: must end with .h5 or .nc")
+        if out.exists() and not args.overwrite:
+            raise ConfigError(f"output {str(out)!r} exists: choose another --out or pass --overwrite")
+        if args.steps is not None and args.steps < 1:
+            raise ConfigError(f"--steps {args.steps}: must be >= 1")
+        members = members_of(sets)
+        for m in members:
+            cfg.replace(m)  # every member's config is valid before anything is printed or run
+        n = len(members)
+        bar = None
+        if not args.json:
+            print(f"sweep {cfg.run.name}: {n} members", file=sys.stderr)
+
+            def bar(done, total):
+                print(f"  {done}/{total} members done", file=sys.stderr)
+
+        ds = sweep(cfg, sets, steps=args.steps, every=args.every, progress=bar)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".partial")
+    ds.to_netcdf(tmp, engine="h5netcdf")
+    tmp.replace(out)
+    shown = [k for k in ("bed_height_mean", "particle_mean_force_z", "pressure_drop", "kinetic_energy") if k in ds][:3]
+    half = ds.sizes["time"] // 2
+    rows = []
+    for i in range(ds.sizes["member"]):
+        row = {k: ds[k].values[i].item() for k in sets}
+        row.update({f"{d}_mean_second_half": float(ds[d].values[i, half:].mean()) for d in shown})
+        rows.append(row)
+    if args.json:
+        print(json.dumps({"output": str(out), "members": rows, "wall_s": ds.attrs["wall_s"], "compile_s": ds.attrs["compile_s"],
+                          "compiled_groups": ds.attrs["compiled_groups"]}))
+    else:
+        print(f"wrote {out}: {ds.sizes['member']} members in {ds.attrs['compiled_groups']} compiled group(s), "
+              f"run {ds.attrs['wall_s']:.1f} s + compile {ds.attrs['compile_s']:.1f} s")
+        for r in rows:
+            print("  " + ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}" for k, v in r.items()))
     return 0
 
 
@@ -332,6 +410,14 @@ def build_parser():
                    help="reverse-mode memory: jax.checkpoint segments, diffrax's RecursiveCheckpointAdjoint, or every step stored")
     s.add_argument("--checkpoints", type=int, default=None, help="stored states for --checkpointing recursive (default diffrax's)")
     s.add_argument("--json", action="store_true", help='print {"objective", "value", "gradient", "wall_s"}')
+    w = sub.add_parser("sweep", help="run the product of config values (vmapped where they share a compiled scene)")
+    w.add_argument("config")
+    w.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2,...", help="a swept key and its values (repeatable)")
+    w.add_argument("--steps", type=int, default=None, help="steps per member (default run.steps)")
+    w.add_argument("--every", type=int, default=None, help="keep the diagnostics every K steps (default run.chunk)")
+    w.add_argument("--out", default=None, help="output .h5 (default runs/<name>_sweep.h5)")
+    w.add_argument("--overwrite", action="store_true")
+    w.add_argument("--json", action="store_true")
     x = sub.add_parser("xdmf", help="(re)write RUN.xmf and RUN_mesh.h5 for ParaView, e.g. after a run was stopped")
     x.add_argument("run", help="run file (.h5)")
     v = sub.add_parser("validate", help="run a named validation case")
@@ -357,6 +443,8 @@ def main(argv=None) -> int:
         return _cmd_sensitivity(args)
     if args.command == "xdmf":
         return _cmd_xdmf(args)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
     return _cmd_validate(args)
 
 

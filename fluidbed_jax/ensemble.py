@@ -33,7 +33,7 @@ START_KEYS = ("particles.seed",)
 
 def _check_members(cfg: Config, members: dict) -> int:
     if not members:
-        raise ConfigError("an ensemble needs at least one varied key")
+        return 1  # one member: the config itself
     sizes = {k: len(v) for k, v in members.items()}
     if len(set(sizes.values())) != 1:
         raise ConfigError(f"ensemble keys must list the same number of values; got {sizes}")

@@ -306,9 +306,9 @@ def open_run(path) -> xr.Dataset:
         ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
     except (OSError, ValueError) as exc:
         raise RunFileError(f"run file {str(path)!r}: cannot be read as a fluidbed run ({exc})") from None
-    if "config" not in ds.attrs or DIAG_DIM not in ds.dims:
+    if "config" not in ds.attrs:
         ds.close()
-        raise RunFileError(f"run file {str(path)!r}: not a fluidbed run file (no stored config or diagnostics)")
+        raise RunFileError(f"run file {str(path)!r}: not a fluidbed run file (no stored config)")
     return ds
 
 

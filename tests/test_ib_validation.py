@@ -29,14 +29,18 @@ def test_sc_array_matches_zick_homsy():
 
 
 @pytest.mark.parametrize(
-    "retraction,mdf,band",
-    [(0.0, 1, (0.8, 1.6)), (0.3, 3, (1.6, 3.0))],
+    "retraction,mdf,expected",
+    [(0.0, 1, 1.0), (0.3, 3, 2.0)],
     ids=["plain-first-order", "retracted-second-order"],
 )
 @pytest.mark.slow
-def test_sc_array_convergence_order(retraction, mdf, band):
-    """Observed order of the K error at phi = 0.064 over d/h ~ 6, 8, 12 (log-log fit)."""
-    runs = [sc_array(phi=0.064, d_over_dx=n, retraction=retraction, mdf=mdf) for n in (6, 8, 12)]
+def test_sc_array_convergence_order(retraction, mdf, expected):
+    """Observed order of the K error at phi = 0.064 over d/h ~ 6, 8, 12, 16 (log-log fit) within 0.4
+    of the scheme's order: first for the plain interface (the sphere's effective radius is off by
+    O(h)), second with the retracted markers and three forcing passes (Breugem 2012). Measured
+    (benchmarks/RESULTS.md section 4): 1.26 and 2.35."""
+    band = (expected - 0.4, expected + 0.4)
+    runs = [sc_array(phi=0.064, d_over_dx=n, retraction=retraction, mdf=mdf) for n in (6, 8, 12, 16)]
     err = [r["error"]["K_relative"] for r in runs]
     assert all(e > 0 for e in err), err  # the IB sphere acts larger: K from above
     dx = [r["params"]["d_over_dx"] for r in runs]
