@@ -62,6 +62,17 @@ PARTICLE_VARS = {
 }
 
 
+def check_output_dir(path: Path) -> None:
+    """Make the output's directory (with parents) and check that it is writable, or raise RunFileError."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(path.parent, os.W_OK):
+            raise PermissionError(f"directory {str(path.parent)!r} is not writable")
+    except OSError as exc:
+        raise RunFileError(f"output {str(path)!r}: cannot be written ({exc})") from None
+
+
 def create_run_file(path: Path, grid: Grid, config: dict, dtype, diag_names, *, fluid: bool = True, n_particles: int = 0) -> None:
     """Create a new, empty run file. Refuses to touch an existing path.
 
@@ -71,12 +82,7 @@ def create_run_file(path: Path, grid: Grid, config: dict, dtype, diag_names, *, 
     path = Path(path)
     if path.exists():
         raise RunFileError(f"output {str(path)!r} exists: choose another --out, pass --overwrite, or --restart from it")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if not os.access(path.parent, os.W_OK):
-            raise PermissionError(f"directory {str(path.parent)!r} is not writable")
-    except OSError as exc:
-        raise RunFileError(f"output {str(path)!r}: cannot be written ({exc})") from None
+    check_output_dir(path)
     dtype = np.dtype(dtype)
     tmp = path.with_name(path.name + ".partial")
     with h5netcdf.File(tmp, "w") as f:

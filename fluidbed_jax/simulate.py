@@ -348,6 +348,7 @@ def run(
         path = Path(out) if out is not None else default_output(cfg)
         if path.exists() and not overwrite:
             raise io.RunFileError(f"output {str(path)!r} exists: choose another --out, pass --overwrite, or --restart from it")
+        io.check_output_dir(path)  # before the initial state, which may settle a packing and cache it beside the output
         state = initial_state(cfg, scene)
     grid = scene.grid
     if params is None:
