@@ -106,6 +106,7 @@ def _assert_same_file(got, want):
         np.testing.assert_array_equal(got[k], want[k], err_msg=k)
 
 
+@pytest.mark.slow
 def test_sigkill_between_records_then_restart_is_bitwise(tmp_path):
     """Killed between a chunk's snapshot and its checkpoint: the restart drops the stale records of
     that chunk and the file ends equal to the uninterrupted run's (float64, gas only)."""
