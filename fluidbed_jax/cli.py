@@ -99,6 +99,7 @@ def _parse_sets(items) -> dict:
 
 def _cmd_sweep(args) -> int:
     from .config import ConfigError, load_config
+    from .io import RunFileError, check_output_dir
     from .sweep import members_of, sweep
 
     try:
@@ -111,21 +112,16 @@ def _cmd_sweep(args) -> int:
             raise ConfigError(f"output {str(out)!r} exists: choose another --out or pass --overwrite")
         if args.steps is not None and args.steps < 1:
             raise ConfigError(f"--steps {args.steps}: must be >= 1")
-        members = members_of(sets)
-        for m in members:
-            cfg.replace(m)  # every member's config is valid before anything is printed or run
-        n = len(members)
-        bar = None
-        if not args.json:
-            print(f"sweep {cfg.run.name}: {n} members", file=sys.stderr)
+        for m in members_of(sets):
+            cfg.replace(m)  # every member valid before the output directory is made
+        check_output_dir(out)  # before the members run, not after
 
-            def bar(done, total):
-                print(f"  {done}/{total} members done", file=sys.stderr)
+        def bar(done, total):
+            print(f"sweep {cfg.run.name}: {done}/{total} members done", file=sys.stderr)
 
-        ds = sweep(cfg, sets, steps=args.steps, every=args.every, progress=bar)
-    except ConfigError as exc:
+        ds = sweep(cfg, sets, steps=args.steps, every=args.every, progress=None if args.json else bar)
+    except (ConfigError, RunFileError) as exc:
         return _fail(str(exc))
-    out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".partial")
     ds.to_netcdf(tmp, engine="h5netcdf")
     tmp.replace(out)

@@ -152,10 +152,10 @@ def _segments(n: int, segment: int | None) -> tuple[int, int, int]:
 
 
 class _StepSolver(diffrax.AbstractSolver):
-    """A diffrax solver whose step is one call of a model's time stepper: ``y = (state, objective
-    sum, step index)``, the vector field unused. It lets diffrax's :class:`RecursiveCheckpointAdjoint`
-    (online binomial checkpointing, Stumm & Walther 2010) drive the rollout; the result is the
-    rollout's, bit for bit (one call per step, fixed step size)."""
+    """A diffrax solver whose step is one call of ``step_fn(y, args)`` (here: one step of a model,
+    with ``y = (objective sum, encoded (state, step index))``); the vector field is unused. It lets
+    diffrax's :class:`RecursiveCheckpointAdjoint` (online binomial checkpointing, Stumm & Walther
+    2010) drive the rollout: the same steps in the same order (fixed step size 1, ``max_steps`` of them)."""
 
     step_fn: Callable = eqx.field(static=True)
     term_structure = diffrax.AbstractTerm
@@ -176,6 +176,8 @@ class _StepSolver(diffrax.AbstractSolver):
 
 
 CHECKPOINTING = ("segments", "recursive", "store")
+
+
 def _float_codec(template, dtype):
     """``(encode, decode)`` between a pytree and one whose integer and boolean leaves are stored as
     floats of ``dtype`` (exact up to 2^24 in float32, 2^53 in float64; the layout is fixed by ``template``)."""
