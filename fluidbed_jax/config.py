@@ -35,6 +35,8 @@ class RunSection:
     precision: Literal["float32", "float64"] = "float32"
     output: str = ""
     model: Literal["dns", "cfd-dem"] = "dns"
+    devices: int = 1
+    shard_axis: Literal["x", "y"] = "x"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -485,6 +487,16 @@ def _check(cfg: Config) -> None:
         ("numerics.max_cfl", cfg.numerics.max_cfl),
     ):
         _positive(key, val)
+    if r.devices < 1:
+        raise ConfigError(f"run.devices = {r.devices}: must be >= 1")
+    if r.devices > 1:
+        if cfg.is_cfd_dem or not f.enabled:
+            raise ConfigError(f"run.devices = {r.devices}: only a resolved run with gas (run.model = 'dns', fluid.enabled) "
+                              f"splits over devices; the unresolved gas grid and a granular run are too small to split")
+        a = "xy".index(r.shard_axis)
+        if d.cells[a] < 2 * r.devices:
+            raise ConfigError(f"run.devices = {r.devices}: domain.cells[{a}] = {d.cells[a]} along run.shard_axis = "
+                              f"{r.shard_axis!r}; each device needs at least 2 cells (allowed: devices <= {d.cells[a] // 2})")
     if r.snapshot_every < 0:
         raise ConfigError(f"run.snapshot_every = {r.snapshot_every}: must be >= 0 (0 = no field snapshots)")
     if min(d.cells) < 2:

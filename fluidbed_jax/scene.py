@@ -47,6 +47,7 @@ from .fluid.step import FluidParams, FluidState, make_fluid_step, zero_state
 from .grid import PERIODIC, Grid
 from .ib import IBParams, IBScene, IBState, MarkerLayout, Spheres, auto_marker_count, init_ib_state, make_ib_step
 from .particles import ParticleParams, ParticleScene, ParticleState, faces_from_bc, init_state, make_advance, particle_scene
+from .sharding import SHARD_AXES, DeviceError, device_mesh, sharded_step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +62,8 @@ class Scene:
     ib: IBScene | None = None
     particles: ParticleScene | None = None
     cfd_dem: CFDDEMScene | None = None
+    devices: int = 1  # the fields split over this many devices (fluidbed_jax.sharding)
+    shard_axis: int = 0  # ... along this axis (0 = x, 1 = y)
 
     @property
     def dtype(self):
@@ -336,9 +339,14 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
             ib = IBScene(pt.count, MarkerLayout(count, cfg.ib.retraction), cfg.ib.kernel, cfg.ib.iterations, motion)
         if pt.motion == "free" or not cfg.fluid.enabled:
             pscene = _particle_scene(cfg, positions)
+    if cfg.run.devices > 1:
+        try:
+            device_mesh(cfg.run.devices)
+        except DeviceError as e:
+            raise ConfigError(str(e)) from None
     return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson=poisson,
                  mean_flow_axes=axes, hold_particle_mean=cfg.particles.hold_mean_velocity, fluid=cfg.fluid.enabled,
-                 ib=ib, particles=pscene)
+                 ib=ib, particles=pscene, devices=cfg.run.devices, shard_axis=SHARD_AXES[cfg.run.shard_axis])
 
 
 class GranularState(eqx.Module):
@@ -367,8 +375,12 @@ def _granular_step(scene: Scene):
 
 
 def make_step(scene: Scene):
-    """The pure step ``(state, params) -> state`` of a scene (its model's, :data:`MODELS`)."""
-    return model_of(scene).make_step(scene)
+    """The pure step ``(state, params) -> state`` of a scene (its model's, :data:`MODELS`); on
+    ``scene.devices > 1`` devices with the fields split into slabs (:mod:`fluidbed_jax.sharding`)."""
+    step = model_of(scene).make_step(scene)
+    if scene.devices > 1:
+        step = sharded_step(step, scene.devices, scene.shard_axis)
+    return step
 
 
 def _model_of_state(state) -> "Model":

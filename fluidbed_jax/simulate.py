@@ -33,6 +33,7 @@ from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
 from .particles import did_escape, did_overflow, faces_from_bc, overflow_reasons, reallocate
 from .particles.state import wall_faces
+from .sharding import place
 from .scene import Scene, model_of, particle_faces, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
@@ -235,7 +236,8 @@ def state_from_arrays(arrays: dict, template, added: tuple = ()):
 
 # keys a restart may change: the run's length and output, and a particle sieve below the outflow
 # (it adds walls for the spheres with empty contact histories, _add_sieve_walls; spheres above it are refused)
-_RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("particles", "top_sieve")}
+_RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("run", "devices"), ("run", "shard_axis"),
+                      ("particles", "top_sieve")}
 
 
 def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
@@ -280,7 +282,7 @@ def _check_restart_compatible(cfg: Config, stored: dict) -> None:
             if old != val:
                 raise io.RunFileError(
                     f"--restart: {sec}.{key} = {val!r} in the config but {old!r} in the run file; "
-                    f"only run.steps, run.output, run.name and particles.top_sieve may change on restart"
+                    f"only {', '.join(f'{a}.{b}' for a, b in sorted(_RESTART_FREE_KEYS))} may change on restart"
                 )
 
 
@@ -358,6 +360,8 @@ def run(
             path.unlink()
         io.create_run_file(path, grid, cfg.to_dict(), np.dtype(scene.precision), diagnostic_names(scene),
                            fluid=scene.fluid, n_particles=cfg.particles.count)
+    if scene.devices > 1:
+        state = place(state, scene.devices, scene.shard_axis)
     diag_fn = compiled_diagnostics(scene)
     start_step = int(clock(state)[1])
     total = cfg.run.steps

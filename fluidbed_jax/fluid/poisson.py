@@ -32,10 +32,13 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import PartitionSpec as P
 
 from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid, boundary
+from ..layout import MESH_AXIS, active
 
 NEUMANN = "neumann"
 DIRICHLET_FACE = "dirichlet_face"
@@ -325,6 +328,9 @@ class PressureSolver:
             raise ValueError(f"unknown poisson method {self.method!r}")
 
     def __call__(self, r):
+        lay = active()
+        if lay is not None and self.sharded_applicable(lay.axis, lay.devices):
+            return self.sharded(r, lay.mesh, lay.axis)
         if self.method == "dense":
             return self._diag.poisson(r, self._inv)
         if self.method == "dct-fft":
@@ -333,6 +339,51 @@ class PressureSolver:
             return _transform01(b0, Q1, self._z.divide_and_inverse(Y, *self._inv, r.dtype), inverse=True)
         rh = jnp.fft.rfftn(r)
         return jnp.fft.irfftn(rh * self._inv, s=r.shape).astype(r.dtype)
+
+
+    def sharded_applicable(self, axis: int, devices: int) -> bool:
+        """Whether :meth:`sharded` applies: a dense or DCT-FFT solve split along x or y, with both
+        horizontal cell counts divisible by the device count (otherwise XLA partitions the solve)."""
+        n = self.grid.shape
+        return self.method in ("dense", "dct-fft") and axis in (0, 1) and n[0] % devices == 0 and n[1] % devices == 0
+
+    def sharded(self, r, mesh, axis: int):
+        """The solve on a field split into slabs along ``axis`` (0 or 1) over ``mesh``: a pencil
+        transpose. Each device transforms its slab along the other horizontal axis, an all-to-all
+        re-splits the field along that axis, the split axis's transform, the z transform, the division
+        by the eigenvalues and the inverse transforms of both run locally, and a second all-to-all
+        restores the slabs before the last inverse transform. Exact in exact arithmetic (the
+        separable transforms commute); it moves ``2 (P - 1) / P^2`` of the field per device per solve.
+        """
+        other = 1 - axis
+        if self.method == "dense":
+            b0, Q1, invs = self._diag.b0, self._diag.Q1, (self._inv,)
+        else:
+            (b0, Q1), invs = self._b01, self._inv
+
+        def along(x, a, inverse):
+            if a == 0:
+                f = b0.inverse if inverse else b0.forward
+                return f(x.reshape(x.shape[0], -1)).reshape(x.shape)
+            return jnp.matmul((Q1 if inverse else Q1.T)[None], x)
+
+        def z_solve(x, invs):  # z whole on every device: forward, divide, inverse
+            if self.method == "dense":
+                n2, Q2 = x.shape[2], self._diag.Q2
+                y = (x.reshape(-1, n2) @ Q2).reshape(x.shape) * invs[0]
+                return (y.reshape(-1, n2) @ Q2.T).reshape(x.shape)
+            return self._z.divide_and_inverse(self._z.forward(x), *invs, x.dtype)
+
+        def local(r, *invs):
+            x = along(r, other, False)
+            x = jax.lax.all_to_all(x, MESH_AXIS, split_axis=other, concat_axis=axis, tiled=True)
+            x = along(z_solve(along(x, axis, False), invs), axis, True)
+            x = jax.lax.all_to_all(x, MESH_AXIS, split_axis=axis, concat_axis=other, tiled=True)
+            return along(x, other, True)
+
+        slab = P(*([None] * axis), MESH_AXIS)
+        pencil = P(*([None] * other), MESH_AXIS)
+        return jax.shard_map(local, mesh=mesh, in_specs=(slab,) + (pencil,) * len(invs), out_specs=slab)(r, *invs)
 
 
 def default_poisson_method(grid: Grid) -> str:

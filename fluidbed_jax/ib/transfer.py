@@ -33,9 +33,11 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import lax
+from jax.sharding import PartitionSpec
 
 from .._fusion import materialised
 from ..grid import Grid, boundary
+from ..layout import MESH_AXIS, active
 from .kernels import kernel as _kernel
 
 
@@ -181,8 +183,15 @@ def interpolate(field, st: Stencil, grid: Grid):
     """``U_l = sum_ijk phi phi phi u_ijk`` at every marker: ``(M,)``."""
     W = st.width
     padded = _pad(field, grid, W, st.component)
-    win = jax.vmap(lambda c: lax.dynamic_slice(padded, (c[0], c[1], c[2]), (W, W, W)))(st.corner)
-    wx, wy, wz = st.interp_weight
+    lay = active()
+    if lay is not None:
+        return _interpolate_split(padded, st, lay)
+    return _weighted_windows(padded, st.corner, st.interp_weight, W)
+
+
+def _weighted_windows(padded, corner, weights, W):
+    win = jax.vmap(lambda c: lax.dynamic_slice(padded, (c[0], c[1], c[2]), (W, W, W)))(corner)
+    wx, wy, wz = weights
     # unrolled weighted sum: XLA:CPU fuses it into one pass over the windows (2x faster than
     # multiplying by the broadcast W^3 outer product and reducing, measured in benchmarks/ib_step.py)
     acc = None
@@ -206,5 +215,70 @@ def spread(values, st: Stencil, grid: Grid, shape):
     W = st.width
     pshape = tuple(n + lo + hi for n, (lo, hi) in zip(shape, _pad_widths(grid, W)))
     upd = _outer(st.spread_weight) * values[:, None, None, None]
-    out = lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, _SCATTER_DIMS)
+    lay = active()
+    if lay is not None:
+        out = _spread_split(upd, st.corner, pshape, lay)
+    else:
+        out = lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, _SCATTER_DIMS)
     return _unpad(out, grid, W, shape, st.component)
+
+
+# Transfers on fields split over devices (fluidbed_jax.sharding). The padded field is cut into P
+# equal blocks of B points along the split axis (zero points appended to make P B); each device
+# holds its block and the first W - 1 points of the next one (a halo, by one collective permute),
+# so every window whose corner lies in its block is whole there. Every device sees every marker:
+# interpolation sums each device's windows (zero for corners outside its block) over the devices,
+# an all-reduce of M values; spreading adds each device's windows into its block and halo and then
+# sends the halo to the next device, which adds it to its first W - 1 points. Without this, XLA's
+# partitioner gathers the whole padded field onto every device for each interpolation.
+
+
+def _blocks(n: int, P: int, W: int) -> int:
+    return max(-(-n // P), W - 1)
+
+
+def _interpolate_split(padded, st: Stencil, lay):
+    a, P, W = lay.axis, lay.devices, st.width
+    B = _blocks(padded.shape[a], P, W)
+    widths = [(0, 0)] * 3
+    widths[a] = (0, P * B - padded.shape[a])
+    padded = jnp.pad(padded, widths)
+
+    def local(block, corner, *weights):
+        k = lax.axis_index(MESH_AXIS)
+        nxt = lax.ppermute(lax.slice_in_dim(block, 0, W - 1, axis=a), MESH_AXIS, [(i + 1, i) for i in range(P - 1)])
+        ext = jnp.concatenate([block, nxt], axis=a)
+        lc = corner[:, a] - k * B
+        mine = (lc >= 0) & (lc < B)
+        corner = corner.at[:, a].set(jnp.clip(lc, 0, B - 1))
+        return lax.psum(jnp.where(mine, _weighted_windows(ext, corner, weights, W), 0), MESH_AXIS)
+
+    split = PartitionSpec(*([None] * a), MESH_AXIS)
+    rep = PartitionSpec()
+    return jax.shard_map(local, mesh=lay.mesh, in_specs=(split, rep) + (rep,) * 3, out_specs=rep)(
+        padded, st.corner, *st.interp_weight
+    )
+
+
+def _spread_split(upd, corner, pshape, lay):
+    a, P = lay.axis, lay.devices
+    W = upd.shape[1]
+    B = _blocks(pshape[a], P, W)
+    ext_shape = list(pshape)
+    ext_shape[a] = B + W - 1
+
+    def local(upd, corner):
+        k = lax.axis_index(MESH_AXIS)
+        lc = corner[:, a] - k * B
+        mine = (lc >= 0) & (lc < B)
+        corner = corner.at[:, a].set(jnp.clip(lc, 0, B - 1))
+        ext = lax.scatter_add(jnp.zeros(ext_shape, upd.dtype), corner, jnp.where(mine[:, None, None, None], upd, 0),
+                              _SCATTER_DIMS)
+        block = lax.slice_in_dim(ext, 0, B, axis=a)
+        halo = lax.ppermute(lax.slice_in_dim(ext, B, B + W - 1, axis=a), MESH_AXIS, [(i, i + 1) for i in range(P - 1)])
+        return lax.dynamic_update_slice_in_dim(block, lax.slice_in_dim(block, 0, W - 1, axis=a) + halo, 0, axis=a)
+
+    split = PartitionSpec(*([None] * a), MESH_AXIS)
+    rep = PartitionSpec()
+    out = jax.shard_map(local, mesh=lay.mesh, in_specs=(rep, rep), out_specs=split)(upd, corner)
+    return lax.slice_in_dim(out, 0, pshape[a], axis=a)
