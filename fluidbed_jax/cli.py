@@ -1,6 +1,6 @@
 """``fluidbed`` command line: a thin layer over :mod:`fluidbed_jax.api`.
 
-    fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress]
+    fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress] [--set KEY=VALUE ...]
     fluidbed plan CONFIG
     fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N]
                          [--mode reverse|forward] [--segment S] [--checkpointing segments|recursive|store]
@@ -39,6 +39,12 @@ def _cmd_run(args) -> int:
 
     try:
         cfg = load_config(args.config)
+        if args.set:
+            sets = _parse_sets(args.set)
+            many = [k for k, v in sets.items() if len(v) != 1]
+            if many:
+                raise ConfigError(f"--set {many[0]}: run takes one value per key (fluidbed sweep runs several)")
+            cfg = cfg.replace({k: v[0] for k, v in sets.items()})
         res = run(cfg, out=args.out, restart=args.restart, overwrite=args.overwrite, progress=not args.no_progress)
     except (ConfigError, RunFileError) as exc:
         return _fail(str(exc))
@@ -383,6 +389,8 @@ def build_parser():
     r.add_argument("--restart", default=None, help="continue from this run file's checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. cfd_dem.closure=ergun_wen_yu (repeatable; give the same on --restart)")
     pl = sub.add_parser("plan", help="grid, steps, memory and stability numbers, without running")
     pl.add_argument("config")
     pl.add_argument("--json", action="store_true")

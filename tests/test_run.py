@@ -141,6 +141,13 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "40 steps" in out and (tmp_path / "c.png").exists()
     assert main(["run", str(cfgfile), "--out", str(tmp_path / "c.h5"), "--no-progress"]) == 2
+    # --set overrides a key of the config for this run (one value per key)
+    assert main(["run", str(cfgfile), "--set", "run.steps=20", "--out", str(tmp_path / "s.h5"), "--no-progress"]) == 0
+    assert "20 steps" in capsys.readouterr().out
+    for bad in ("nope.key=1", "run.steps=20,40", "run.steps=many", "run.steps"):
+        assert main(["run", str(cfgfile), "--set", bad, "--out", str(tmp_path / "t.h5"), "--no-progress"]) == 2
+    assert not (tmp_path / "t.h5").exists()
+    capsys.readouterr()
     assert main(["plan", str(cfgfile), "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert plan["n_cells"] == 8 * 6 * 16 and plan["fits_80GB_gpu"]
