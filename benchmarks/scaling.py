@@ -90,7 +90,9 @@ def main(argv=None) -> int:
     ap.add_argument("--fit-from-spheres", type=float, default=100)
     ap.add_argument("--out", default="benchmarks/results/scaling.json")
     a = ap.parse_args(argv)
-    out = {"cells": [], "spheres": []}
+    # a part run alone (--only) updates its part of an existing results file
+    out = json.loads(Path(a.out).read_text()) if a.only and Path(a.out).exists() else {}
+    out.update({k: [] for k in ("cells", "spheres") if a.only in (None, k)})
     if a.only in (None, "cells"):
         for n in a.cubes:
             compile_s, t = _time(_config((n, n, n), 0), a.steps, a.repeats, noise=True)
