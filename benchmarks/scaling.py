@@ -55,6 +55,14 @@ def _config(cells, spheres: int) -> dict:
 
 
 def _time(cfg: dict, steps: int, repeats: int, noise: bool):
+    """``(compile_s, seconds per step)``: median of ``repeats`` calls of a ``steps``-step scan."""
+    fn, state, params = _scan_of(cfg, steps, noise)
+    compile_s, t, runs = time_jitted(fn, state, params, repeats=repeats)
+    return compile_s, t / steps
+
+
+def _scan_of(cfg: dict, steps: int, noise: bool):
+    """The jitted ``steps``-step scan of a config's scene, its initial state and its parameters."""
     c = load_config(cfg)
     scene = scene_from_config(c)
     state = initial_state(c, scene)
@@ -67,8 +75,7 @@ def _time(cfg: dict, steps: int, repeats: int, noise: bool):
     params = params_from_config(c, scene)
     step = make_step(scene)
     fn = jax.jit(lambda s, p: jax.lax.scan(lambda s, _: (step(s, p), None), s, None, length=steps)[0])
-    compile_s, t, runs = time_jitted(fn, state, params, repeats=repeats)
-    return compile_s, t / steps
+    return fn, state, params
 
 
 def _slope(x, y, x0):
@@ -115,6 +122,12 @@ def main(argv=None) -> int:
         pos = [r for r in rows if r["spheres_ms_per_step"] > 0]
         out["spheres_exponent"] = _slope([r["n"] for r in pos], [r["spheres_ms_per_step"] for r in pos], a.fit_from_spheres)
         out["spheres_compile_exponent"] = _slope([r["n"] for r in rows], [r["compile_s"] for r in rows], a.fit_from_spheres)
+        # at a fixed grid the spheres' cost is a fixed part (the transfers pad and fold whole fields)
+        # plus a part per sphere: the least-squares line through the sizes up to 1000
+        lin = [r for r in rows if r["n"] <= 1000]
+        if len(lin) >= 2:
+            b, c = np.polyfit([r["n"] for r in lin], [r["spheres_ms_per_step"] for r in lin], 1)
+            out["spheres_linear_fit_ms"] = {"fixed": float(c), "per_sphere": float(b)}
         print(f"spheres' cost ~ N^{out['spheres_exponent']}, compile ~ N^{out['spheres_compile_exponent']}")
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     with open(a.out, "w") as f:
