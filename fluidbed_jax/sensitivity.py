@@ -106,6 +106,8 @@ def check_request(cfg: Config, objective: str, wrt, window=None, steps: int | No
 
     Returns ``(steps, (t0, t1))``. Raises :class:`ConfigError` naming what is wrong and what is allowed.
     """
+    if cfg.run.devices > 1:
+        raise ConfigError("run.devices: gradients run on one device (set run.devices = 1)")
     scene = scene_from_config(cfg)
     kind = model_of(scene).name
     names = diagnostic_names(scene)

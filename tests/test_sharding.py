@@ -200,3 +200,14 @@ def test_cli_run_on_two_devices_restarts_on_one(tmp_path):
         for name in ("u", "v", "w", "p"):
             x, y = np.asarray(a[name][-1]), np.asarray(b[name][-1])
             assert np.max(np.abs(x - y)) <= TOL * np.max(np.abs(y)), name
+
+
+def test_sweeps_and_gradients_refuse_several_devices():
+    from fluidbed_jax.sensitivity import check_request
+    from fluidbed_jax.sweep import sweep
+
+    cfg = load_config(BOX)
+    with pytest.raises(ConfigError, match="one device"):
+        sweep(cfg, {"run.devices": [1, 2]})
+    with pytest.raises(ConfigError, match="one device"):
+        check_request(cfg.replace({"run.devices": 2}), "kinetic_energy", ["fluid.viscosity"])
