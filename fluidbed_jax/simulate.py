@@ -161,7 +161,7 @@ def bed_diagnostics(pos, vel, params, grid) -> dict:
     pp = getattr(params, "particles", None)
     R = jnp.asarray(pp.radius, pos.dtype) if pp is not None else jnp.asarray(getattr(params, "radius", 0.0), pos.dtype)
     h_mean = 2.0 * jnp.mean(z)
-    h99 = jnp.quantile(z, 0.99) + R
+    h99 = jnp.quantile(z, jnp.asarray(0.99, z.dtype)) + R  # q as an array: float32 arithmetic whether or not x64 is on
     area = grid.size[0] * grid.size[1]
     vp = 4.0 / 3.0 * np.pi * R**3
     dv = vel - jnp.mean(vel, axis=0)[None, :]

@@ -253,3 +253,34 @@ def test_cfl_above_one_stops_the_run(tmp_path):
         fb.run(cfg, tmp_path / "c.h5")
     with fb.open_run(tmp_path / "c.h5") as ds:
         assert int(ds["diag_step"][-1]) == 120
+
+
+def test_float32_bed_diagnostics_do_not_depend_on_x64():
+    """The bed diagnostics of float32 positions are the same bits in this process (x64 on, as after
+    a float64 run or ``analyze``) and in a fresh one with x64 off: no Python float may carry the
+    arithmetic into float64 (``jnp.quantile`` with a Python-float q did, for bed_height_99)."""
+    import subprocess
+    import sys
+
+    code = """
+import sys, json, numpy as np, jax, jax.numpy as jnp
+from fluidbed_jax.grid import Grid
+from fluidbed_jax.particles import ParticleParams
+from fluidbed_jax.simulate import bed_diagnostics
+rng = np.random.default_rng(3)
+out = []
+for n in (12, 80, 500, 2000):
+    pos = jnp.asarray(rng.uniform(0, 0.004, (n, 3)), jnp.float32)
+    vel = jnp.asarray(rng.standard_normal((n, 3)), jnp.float32)
+    p = type("P", (), {"particles": ParticleParams(jnp.float32(5e-4), jnp.float32(1000.0))})()
+    d = jax.jit(lambda x, v: bed_diagnostics(x, v, p, Grid((8, 8, 8), (0.004, 0.004, 0.004), (("wall", "wall"),) * 3)))(pos, vel)
+    out.append({k: float(v).hex() for k, v in d.items()})
+print(json.dumps(out))
+"""
+    runs = []
+    for x64 in ("0", "1"):
+        env = {**__import__("os").environ, "JAX_ENABLE_X64": x64, "JAX_PLATFORMS": "cpu"}
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+        assert p.returncode == 0, p.stderr[-2000:]
+        runs.append(json.loads(p.stdout.strip().splitlines()[-1]))
+    assert runs[0] == runs[1]
