@@ -34,7 +34,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import time_jitted  # noqa: E402
 
 from fluidbed_jax.config import load_config  # noqa: E402
-from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config  # noqa: E402
+from fluidbed_jax.scene import (  # noqa: E402
+    initial_state,
+    make_step,
+    params_from_config,
+    scene_from_config,
+)
 
 H = 1e-3 / 6.5  # d/6.5, m
 

@@ -86,7 +86,12 @@ def collectives(hlo: str, P: int) -> dict:
 
 def main() -> int:
     from fluidbed_jax.config import load_config
-    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+    from fluidbed_jax.scene import (
+        initial_state,
+        make_step,
+        params_from_config,
+        scene_from_config,
+    )
 
     args = ARGS
     cfg = load_config(args.config)

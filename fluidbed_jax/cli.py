@@ -60,7 +60,8 @@ def _cmd_run(args) -> int:
     if "cfl" in d:
         print(
             f"  final: max|u| = {d['max_velocity']:.4g} m/s, CFL = {d['cfl']:.3g}, KE = {d['kinetic_energy']:.4g} J, "
-            f"max|div u| h/max|u| = {d['relative_divergence']:.2e}, outflow - inflow = {d['outflow_minus_inflow']:.3e} m^3/s"
+            f"max|div {'(eps u)' if cfg.is_cfd_dem else 'u'}| h/max|u| = {d['relative_divergence']:.2e}, "
+            f"outflow - inflow = {d['outflow_minus_inflow']:.3e} m^3/s"
         )
     if "bed_height_mean" in d:
         print(

@@ -24,9 +24,15 @@ import xarray as xr
 
 from .config import Config, ConfigError
 from .driver import final
-from .scene import initial_state, make_step, model_of, params_from_config, scene_from_config
+from .scene import (
+    initial_state,
+    make_step,
+    model_of,
+    params_from_config,
+    scene_from_config,
+)
 from .sensitivity import PARAMETERS
-from .simulate import diagnostics
+from .simulate import scene_diagnostics
 
 START_KEYS = ("particles.seed",)
 
@@ -85,12 +91,12 @@ def _check_members_ok(states, diags: dict, step: int) -> None:
 
 def ensemble_chunk(scene, n: int):
     """jit ``(states, params) -> (states, diagnostics (member,))``: ``n`` steps of stacked members."""
-    grid = scene.grid
     run = final(make_step(scene), n)
+    diag = scene_diagnostics(scene)
 
     def one(state, p):
         state = run(state, p)
-        return state, diagnostics(state, p, grid)
+        return state, diag(state, p)
 
     return jax.jit(jax.vmap(one))
 

@@ -26,9 +26,8 @@ One sphere, or ``collisions.search = "none"``, compiles no neighbour search.
 
 from __future__ import annotations
 
-import json
-
 import dataclasses
+import json
 from pathlib import Path
 from typing import Callable
 
@@ -37,16 +36,33 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config, ConfigError
 from .cfd_dem import CFDDEMParams, CFDDEMScene, CFDDEMState, make_cfd_dem_step
 from .cfd_dem import init_state as init_cfd_dem_state
+from .config import Config, ConfigError
 from .coupled import BedParams, BedState, init_bed_state, make_bed_step
 from .fluid.operators import apply_velocity_bc
 from .fluid.poisson import default_poisson_method
 from .fluid.step import FluidParams, FluidState, make_fluid_step, zero_state
 from .grid import PERIODIC, Grid
-from .ib import IBParams, IBScene, IBState, MarkerLayout, Spheres, auto_marker_count, init_ib_state, make_ib_step
-from .particles import ParticleParams, ParticleScene, ParticleState, faces_from_bc, init_state, make_advance, particle_scene
+from .ib import (
+    IBParams,
+    IBScene,
+    IBState,
+    MarkerLayout,
+    Spheres,
+    auto_marker_count,
+    init_ib_state,
+    make_ib_step,
+)
+from .particles import (
+    ParticleParams,
+    ParticleScene,
+    ParticleState,
+    faces_from_bc,
+    init_state,
+    make_advance,
+    particle_scene,
+)
 from .sharding import SHARD_AXES, DeviceError, device_mesh, sharded_step
 
 

@@ -38,8 +38,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import Config, ConfigError
-from .scene import initial_state, model_of, params_from_config, scene_from_config, make_step
-from .simulate import diagnostic_names, diagnostics
+from .scene import (
+    initial_state,
+    make_step,
+    model_of,
+    params_from_config,
+    scene_from_config,
+)
+from .simulate import diagnostic_names, scene_diagnostics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,11 +239,12 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
     getters = {k: _leaves_of(cfg, k, wrt) for k in wrt}
     scales = {k: PARAMETERS[k].scale for k in wrt}
     theta0 = {k: float(getters[k](params0)[0]) / scales[k] for k in wrt}
-    grid = scene.grid
     state0_dtype = scene.dtype
 
+    diag = scene_diagnostics(scene)
+
     def observe(s, p):
-        return diagnostics(s, p, grid)[objective]
+        return diag(s, p)[objective]
 
     def segment_fn(length):
         def run(carry, w, p):

@@ -15,8 +15,8 @@ import dataclasses
 import functools
 import json
 import sys
-import warnings
 import time as _time
+import warnings
 from pathlib import Path
 
 import jax
@@ -24,17 +24,35 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import io
-from .driver import final
+from .cfd_dem import CFDDEMState, porosities
 from .config import CFL_CEILING, Config, load_config
-from .cfd_dem import CFDDEMState
 from .coupled import BedState
+from .driver import final
 from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
-from .particles import did_escape, did_overflow, faces_from_bc, overflow_reasons, reallocate
+from .particles import (
+    did_escape,
+    did_overflow,
+    faces_from_bc,
+    overflow_reasons,
+    reallocate,
+)
 from .particles.state import wall_faces
+from .scene import (
+    Scene,
+    clock,
+    fluid_of,
+    initial_state,
+    make_step,
+    model_of,
+    params_from_config,
+    particle_faces,
+    particles_of,
+    scene_from_config,
+    spheres_above_sieve,
+)
 from .sharding import place
-from .scene import Scene, model_of, particle_faces, spheres_above_sieve, clock, fluid_of, initial_state, make_step, params_from_config, particles_of, scene_from_config
 
 DIAGNOSTICS = (
     "max_divergence",
@@ -86,10 +104,16 @@ def diagnostic_names(scene: Scene) -> tuple:
     return sum((groups[g] for g in model_of(scene).diagnostics), ())
 
 
-def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid) -> dict:
-    """Scalar diagnostics of the fluid (jit-able). Units: SI."""
+def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid, face_porosity=None) -> dict:
+    """Scalar diagnostics of the fluid (jit-able). Units: SI.
+
+    ``face_porosity``: for the volume-averaged gas of CFD-DEM, the porosity on the three face
+    lattices; the divergence and the boundary fluxes are then those of the superficial velocity
+    ``eps u`` (the velocity the continuity equation carries: its divergence is ``-d eps / dt``, and
+    outflow minus inflow is minus the rate of change of the gas volume)."""
     vel = fluid.vel
-    div = ops.divergence(vel, grid)
+    carried = vel if face_porosity is None else tuple(e * u for e, u in zip(face_porosity, vel))
+    div = ops.divergence(carried, grid)
     max_div = jnp.max(jnp.abs(div))
     umax = [jnp.max(jnp.abs(u)) for u in vel]
     vmax = jnp.maximum(jnp.maximum(umax[0], umax[1]), umax[2])
@@ -97,7 +121,7 @@ def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid) -> dict:
     centred = [ops.cell_centred(vel[c], c, grid) for c in range(3)]
     ke = 0.5 * params.density * grid.cell_volume * sum(jnp.sum(x * x) for x in centred)
     cfl = params.dt * sum(umax[a] / h[a] for a in range(3))
-    flux = ops.boundary_flux(vel, grid)
+    flux = ops.boundary_flux(carried, grid)
     kinds = grid.face_kinds()
     zero = jnp.zeros((), div.dtype)
     inflow = sum((-flux[k] for k in flux if kinds[k] == INFLOW), zero)
@@ -121,12 +145,17 @@ def _particle_mass(params, dtype):
     return None
 
 
-def diagnostics(state, params, grid) -> dict:
-    """Scalar diagnostics of any scene's state (jit-able). Units: SI."""
+def diagnostics(state, params, grid, map_kw=None) -> dict:
+    """Scalar diagnostics of any scene's state (jit-able). Units: SI. ``map_kw``: a CFD-DEM
+    scene's porosity mapping (:attr:`fluidbed_jax.cfd_dem.CFDDEMScene.map_kw`)."""
     out = {}
     fluid = fluid_of(state)
     if fluid is not None:
-        out.update(fluid_diagnostics(fluid, params if isinstance(params, FluidParams) else params.fluid, grid))
+        eps_f = None
+        if isinstance(state, CFDDEMState):
+            ps = state.particles
+            _, eps_f = porosities(ps.pos, params.particles.radius, grid, ps.pos.dtype, map_kw)
+        out.update(fluid_diagnostics(fluid, params if isinstance(params, FluidParams) else params.fluid, grid, eps_f))
     kin = particles_of(state)
     if kin is not None:
         pos, vel, _ = kin
@@ -174,8 +203,14 @@ def bed_diagnostics(pos, vel, params, grid) -> dict:
 
 
 @functools.lru_cache(maxsize=64)
+def scene_diagnostics(scene: Scene):
+    """``(state, params) -> diagnostics`` of a scene (un-jitted)."""
+    map_kw = scene.cfd_dem.map_kw if scene.cfd_dem is not None else None
+    return functools.partial(diagnostics, grid=scene.grid, map_kw=map_kw)
+
+
 def compiled_diagnostics(scene: Scene):
-    return jax.jit(functools.partial(diagnostics, grid=scene.grid))
+    return jax.jit(scene_diagnostics(scene))
 
 
 def _leaf_name(path) -> str:

@@ -147,3 +147,32 @@ def test_minimum_fluidization_approaches_the_closure_balance():
     e = {n: min_fluidization(layers=n, ramp_time=0.03)["error"]["u_mf_relative"] for n in (18, 36)}
     assert 0.0 < e[36] < e[18]
     assert abs(2 * e[36] - e[18]) < 0.03
+
+
+def test_run_diagnostics_are_the_volume_averaged_continuity():
+    """The run's gas diagnostics of a CFD-DEM bed are those of the superficial velocity eps u: the
+    inflow carries U0 times the inlet area, outflow equals inflow (the spheres stay in the box, so the
+    gas volume does not change), and the largest divergence of eps u is the largest rate of change
+    of a cell's porosity over the step, -d eps/dt, to round-off, while four spheres fall."""
+    import fluidbed_jax as fb
+    from fluidbed_jax import simulate
+
+    cfg = fb.load_config({
+        "run": {"name": "cd", "model": "cfd-dem", "steps": 20, "dt": 1e-5, "chunk": 10, "precision": "float64"},
+        "domain": {"size": [0.003, 0.003, 0.006], "cells": [2, 2, 4]},
+        "boundary": {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow",
+                     "inflow_velocity": 0.5},
+        "particles": {"count": 4, "diameter": 1e-3, "init": "lattice", "region": [0, 0, 0.001, 0.003, 0.003, 0.004],
+                      "velocity": [0.0, 0.0, -0.3]},
+    })  # fmt: skip
+    scene = fb.scene_from_config(cfg)
+    params = fb.params_from_config(cfg, scene)
+    before = fb.advance(scene, fb.initial_state(cfg, scene), params, 9, chunk=1)  # one compiled step
+    after = fb.advance(scene, before, params, 1, chunk=1)
+    d = simulate.compiled_diagnostics(scene)(after, params)
+    deps_dt = float(jnp.max(jnp.abs(after.gas.eps - before.gas.eps))) / 1e-5
+    flux = 0.5 * 0.003 * 0.003
+    assert float(d["inflow_flux"]) == pytest.approx(flux, rel=1e-12)
+    assert abs(float(d["outflow_minus_inflow"])) < 1e-12 * flux
+    assert deps_dt > 1.0  # 1/s: the spheres move through the cells
+    assert float(d["max_divergence"]) == pytest.approx(deps_dt, rel=1e-9)

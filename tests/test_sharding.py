@@ -79,7 +79,7 @@ SCRIPT = textwrap.dedent(
 
     ref = jax.jit(transfers)(fields, vals)
     worst = 0.0
-    for axis in (0, 1):
+    for axis in (0,):  # (split along y: the bed case of the slow suite)
         sh = NamedSharding(mesh, P(*([None] * axis), "slab"))
         def split(fields, vals, sh=sh, axis=axis):
             with tracing(Layout(mesh, axis)):
@@ -131,14 +131,14 @@ def _check(out):
 
 
 def test_split_transfers_and_pressure_solve_equal_one_device():
-    """The two hand-partitioned kernels on a field split in two along x and along y: the immersed
-    boundary's interpolation and spreading (every component, markers next to walls, inflow and
-    outflow) and the pressure solve (dense and DCT-FFT)."""
+    """The two hand-partitioned kernels on a field split in two: the immersed boundary's
+    interpolation and spreading along x (every component, markers next to walls, inflow and
+    outflow) and the pressure solve (dense and DCT-FFT) along x and along y."""
     out = _two_device_run(BOX, 0)
     assert out["transfers_max_rel_diff"] < TOL, out
     assert out["pressure_max_rel_diff"] < TOL, out
     # the split kernels ran: the marker sums over devices and the halo exchange are in the program
-    assert out["transfers_collectives_0"] == out["transfers_collectives_1"] == ["all-reduce", "collective-permute"], out
+    assert out["transfers_collectives_0"] == ["all-reduce", "collective-permute"], out
 
 
 @pytest.mark.slow
