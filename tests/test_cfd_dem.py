@@ -149,6 +149,7 @@ def test_minimum_fluidization_approaches_the_closure_balance():
     assert abs(2 * e[36] - e[18]) < 0.03
 
 
+@pytest.mark.slow
 def test_run_diagnostics_are_the_volume_averaged_continuity():
     """The run's gas diagnostics of a CFD-DEM bed are those of the superficial velocity eps u: the
     inflow carries U0 times the inlet area, outflow equals inflow (the spheres stay in the box, so the
