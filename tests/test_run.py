@@ -269,7 +269,7 @@ from fluidbed_jax.particles import ParticleParams
 from fluidbed_jax.simulate import bed_diagnostics
 rng = np.random.default_rng(3)
 out = []
-for n in (80, 2000):
+for n in (12, 80, 500, 2000):
     pos = jnp.asarray(rng.uniform(0, 0.004, (n, 3)), jnp.float32)
     vel = jnp.asarray(rng.standard_normal((n, 3)), jnp.float32)
     p = type("P", (), {"particles": ParticleParams(jnp.float32(5e-4), jnp.float32(1000.0))})()
