@@ -40,11 +40,7 @@ def _cmd_run(args) -> int:
     try:
         cfg = load_config(args.config)
         if args.set:
-            sets = _parse_sets(args.set)
-            many = [k for k, v in sets.items() if len(v) != 1]
-            if many:
-                raise ConfigError(f"--set {many[0]}: run takes one value per key (fluidbed sweep runs several)")
-            cfg = cfg.replace({k: v[0] for k, v in sets.items()})
+            cfg = cfg.replace(_parse_overrides(args.set))
         res = run(cfg, out=args.out, restart=args.restart, overwrite=args.overwrite, progress=not args.no_progress)
     except (ConfigError, RunFileError) as exc:
         return _fail(str(exc))
@@ -75,6 +71,29 @@ def _cmd_run(args) -> int:
     xmf = write_xdmf(path)
     print(f"  wrote {path}, {png} and {xmf} (ParaView: Xdmf3 or XDMF reader)")
     return 0
+
+
+def _parse_overrides(items) -> dict:
+    """``KEY=VALUE`` items of ``run --set``: VALUE as JSON where it parses (numbers, true/false, lists
+    such as ``[6, 2, 17]``), else as a string; the config's validation then checks its type."""
+    from .config import Config, ConfigError
+
+    schema = Config().to_dict()
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        sec, _, name = key.partition(".")
+        if not sep or not value:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE (e.g. cfd_dem.closure=ergun_wen_yu or domain.cells=[6,2,17])")
+        if sec not in schema or name not in schema[sec]:
+            raise ConfigError(f"--set {item!r}: unknown config key {key!r}")
+        if key in out:
+            raise ConfigError(f"--set {key}: given twice")
+        try:
+            out[key] = json.loads(value)
+        except ValueError:
+            out[key] = value
+    return out
 
 
 def _parse_sets(items) -> dict:
@@ -391,7 +410,8 @@ def build_parser():
     r.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key, e.g. cfd_dem.closure=ergun_wen_yu (repeatable; give the same on --restart)")
+                   help="override a config key, e.g. cfd_dem.closure=ergun_wen_yu or domain.cells=[6,2,17] "
+                        "(repeatable; give the same on --restart)")
     pl = sub.add_parser("plan", help="grid, steps, memory and stability numbers, without running")
     pl.add_argument("config")
     pl.add_argument("--json", action="store_true")

@@ -142,9 +142,10 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     assert "40 steps" in out and (tmp_path / "c.png").exists()
     assert main(["run", str(cfgfile), "--out", str(tmp_path / "c.h5"), "--no-progress"]) == 2
     # --set overrides a key of the config for this run (one value per key)
-    assert main(["run", str(cfgfile), "--set", "run.steps=20", "--out", str(tmp_path / "s.h5"), "--no-progress"]) == 0
+    assert main(["run", str(cfgfile), "--set", "run.steps=20", "--set", "domain.cells=[8, 6, 16]", "--out",
+                 str(tmp_path / "s.h5"), "--no-progress"]) == 0
     assert "20 steps" in capsys.readouterr().out
-    for bad in ("nope.key=1", "run.steps=20,40", "run.steps=many", "run.steps"):
+    for bad in ("nope.key=1", "run.steps=20,40", "run.steps=many", "run.steps", "domain.cells=[8,6]"):
         assert main(["run", str(cfgfile), "--set", bad, "--out", str(tmp_path / "t.h5"), "--no-progress"]) == 2
     assert not (tmp_path / "t.h5").exists()
     capsys.readouterr()
