@@ -241,6 +241,18 @@ def _find_bad_step(scene: Scene, state, params, n: int) -> tuple[int, list[str]]
     return int(clock(state)[1]), []  # pragma: no cover - replay is deterministic
 
 
+def _find_cfl_step(scene: Scene, state, params, n: int) -> tuple[int, float, float]:
+    """Replay a chunk step by step: the first step whose CFL number exceeds the ceiling, that CFL
+    number and the largest velocity then."""
+    step, diag = compiled_step(scene), compiled_diagnostics(scene)
+    for _ in range(n):
+        state = step(state, params)
+        d = diag(state, params)
+        if float(d["cfl"]) > CFL_CEILING:
+            return int(clock(state)[1]), float(d["cfl"]), float(d["max_velocity"])
+    return int(clock(state)[1]), float(d["cfl"]), float(d["max_velocity"])  # pragma: no cover - deterministic
+
+
 def state_arrays(state) -> dict:
     """Every leaf of a state by its path name (e.g. ``fluid_vel_0``): the checkpoint contents."""
     leaves = jax.tree_util.tree_flatten_with_path(state)[0]
@@ -440,7 +452,12 @@ def run(
                 compile_s = _time.perf_counter() - tc  # first call: compile + run (reported apart)
                 first = False
             ps = _particle_state(new)
-            if ps is not None and did_overflow(ps):
+            bad = _nonfinite_fields(new)
+            d = None if bad else {k: float(v) for k, v in diag_fn(new, params).items()}
+            # a gas gone unstable drags spheres beyond any capacity: report the gas, do not redo
+            gas_unstable = bool(bad) or (scene.fluid and d["cfl"] > CFL_CEILING)
+            overflowed = ps is not None and did_overflow(ps)
+            if overflowed and not gas_unstable:
                 # a static capacity was too small: grow it from the chunk's start and redo the chunk
                 reasons = overflow_reasons(ps)
                 redo += 1
@@ -457,11 +474,11 @@ def run(
                 scene, state = _reallocate(scene, state, ps)
                 continue
             redo = 0
-            bad = _nonfinite_fields(new)
+            also = f"; the particle step overflowed too ({', '.join(overflow_reasons(ps))}), a consequence" if overflowed else ""
             if bad:
                 s, fields = _find_bad_step(scene, state, params, n)
                 raise SimulationError(
-                    f"non-finite {', '.join(fields)} at step {s} (t = {float(clock(state)[0]):.6g} s + ...); "
+                    f"non-finite {', '.join(fields)} at step {s} (t = {float(clock(state)[0]):.6g} s + ...){also}; "
                     f"the run file keeps everything up to step {step_now} and its checkpoint"
                 )
             if ps is not None and did_escape(ps):
@@ -472,18 +489,19 @@ def run(
                     f"outflow, or set particles.top_sieve = true (a mesh that holds the spheres back; it may be added "
                     f"with --restart). The run file keeps everything up to step {step_now}"
                 )
-            d = {k: float(v) for k, v in diag_fn(new, params).items()}
+            if scene.fluid and d["cfl"] > CFL_CEILING:
+                first, cfl1, umax1 = _find_cfl_step(scene, state, params, n)
+                raise SimulationError(
+                    f"CFL number {d['cfl']:.3g} > {CFL_CEILING} at step {int(clock(new)[1])} (max |u| = "
+                    f"{d['max_velocity']:.3g} m/s; first above {CFL_CEILING} at step {first}: CFL {cfl1:.3g}, max |u| = "
+                    f"{umax1:.3g} m/s){also}: the time step is unstable for this flow; reduce run.dt. "
+                    f"The run file keeps everything up to step {step_now}"
+                )
             if d.get("max_overlap", 0.0) > OVERLAP_CEILING:
                 raise SimulationError(
                     f"sphere overlap {100 * d['max_overlap']:.3g} % of the diameter during steps {step_now}..{step_now + n} "
                     f"(> {100 * OVERLAP_CEILING:g} %; max sphere speed {d['particle_max_speed']:.3g} m/s): the contacts are too soft "
                     f"for these impact speeds; raise collisions.substeps or reduce run.dt. "
-                    f"The run file keeps everything up to step {step_now}"
-                )
-            if scene.fluid and d["cfl"] > CFL_CEILING:
-                raise SimulationError(
-                    f"CFL number {d['cfl']:.3g} > {CFL_CEILING} at step {int(clock(new)[1])} (max |u| = "
-                    f"{d['max_velocity']:.3g} m/s): the time step is unstable for this flow; reduce run.dt. "
                     f"The run file keeps everything up to step {step_now}"
                 )
             state, diags = new, d

@@ -250,7 +250,7 @@ def test_cfl_above_one_stops_the_run(tmp_path):
         "fluid": {"density": 1.0, "viscosity": 1e-3, "body_force": [1000.0, 0.0, 0.0]},
         "numerics": {"velocity_scale": 1.0},
     })
-    with pytest.raises(simulate.SimulationError, match=r"CFL number 1\.04 > 1\.0 at step 130"):
+    with pytest.raises(simulate.SimulationError, match=r"CFL number 1\.04 > 1\.0 at step 130 .*first above 1\.0 at step 12[56]"):
         fb.run(cfg, tmp_path / "c.h5")
     with fb.open_run(tmp_path / "c.h5") as ds:
         assert int(ds["diag_step"][-1]) == 120
