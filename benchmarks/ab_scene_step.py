@@ -66,8 +66,12 @@ def main(argv=None):
             old_c, st_o, pa_o, old_jx, old_compile = build(old, config, a.steps)
             s_new, _ = _timed(new_c, st, pa)
             s_old, _ = _timed(old_c, st_o, pa_o)
-            diff = max((float(np.max(np.abs(np.asarray(x, float) - np.asarray(y, float)))) if np.size(x) else 0.0)
-                       for x, y in zip(jax.tree.leaves(s_new), jax.tree.leaves(s_old)))
+            # leaves matched by their path (a field added to a state between the revisions is left out)
+            named = [{jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_flatten_with_path(s)[0]} for s in (s_new, s_old)]
+            common = [k for k in named[0] if k in named[1] and np.shape(named[0][k]) == np.shape(named[1][k])]
+            diff = max((float(np.max(np.abs(np.asarray(named[0][k], float) - np.asarray(named[1][k], float))))
+                        if np.size(named[0][k]) else 0.0) for k in common)
+            only_new = sorted(set(named[0]) - set(common))
             t_new, t_old, ratio = [], [], []
             for _ in range(a.rounds):
                 _, tn = _timed(new_c, st, pa)
@@ -77,7 +81,7 @@ def main(argv=None):
                 ratio.append(to / tn)
             row = {
                 "config": config, "old_rev": a.old_rev, "steps": a.steps, "rounds": a.rounds,
-                "jaxpr_equal": new_jx == old_jx, "max_state_difference": diff,
+                "jaxpr_equal": new_jx == old_jx, "max_state_difference": diff, "fields_not_compared": only_new,
                 "compile_s": {"new": new_compile, "old": old_compile},
                 "ms_per_step": {"new": 1e3 * statistics.median(t_new) / a.steps, "old": 1e3 * statistics.median(t_old) / a.steps},
                 "ratio_old_over_new": statistics.median(ratio),

@@ -73,22 +73,31 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _parse_overrides(items) -> dict:
-    """``KEY=VALUE`` items of ``run --set``: VALUE as JSON where it parses (numbers, true/false, lists
-    such as ``[6, 2, 17]``), else as a string; the config's validation then checks its type."""
+def _set_items(items, example: str):
+    """``(key, value text, schema default)`` of each ``--set KEY=...`` item: a known config key, given
+    once. ``example`` shows the expected form in the error message."""
     from .config import Config, ConfigError
 
     schema = Config().to_dict()
-    out = {}
+    seen = set()
     for item in items:
         key, sep, value = item.partition("=")
         sec, _, name = key.partition(".")
         if not sep or not value:
-            raise ConfigError(f"--set {item!r}: expected KEY=VALUE (e.g. cfd_dem.closure=ergun_wen_yu or domain.cells=[6,2,17])")
+            raise ConfigError(f"--set {item!r}: expected {example}")
         if sec not in schema or name not in schema[sec]:
             raise ConfigError(f"--set {item!r}: unknown config key {key!r}")
-        if key in out:
+        if key in seen:
             raise ConfigError(f"--set {key}: given twice")
+        seen.add(key)
+        yield key, value, schema[sec][name]
+
+
+def _parse_overrides(items) -> dict:
+    """``KEY=VALUE`` items of ``run --set``: VALUE as JSON where it parses (numbers, true/false, lists
+    such as ``[6, 2, 17]``), else as a string; the config's validation then checks its type."""
+    out = {}
+    for key, value, _ in _set_items(items, "KEY=VALUE (e.g. cfd_dem.closure=ergun_wen_yu or domain.cells=[6,2,17])"):
         try:
             out[key] = json.loads(value)
         except ValueError:
@@ -97,18 +106,12 @@ def _parse_overrides(items) -> dict:
 
 
 def _parse_sets(items) -> dict:
-    from .config import Config, ConfigError
+    """``KEY=V1,V2,...`` items of ``sweep --set``, each value of the key's schema type."""
+    from .config import ConfigError
 
-    schema = Config().to_dict()
     sets = {}
-    for item in items:
-        key, sep, values = item.partition("=")
-        sec, _, name = key.partition(".")
-        if not sep or not values:
-            raise ConfigError(f"--set {item!r}: expected KEY=V1,V2,... (e.g. boundary.inflow_velocity=0.4,0.5)")
-        if sec not in schema or name not in schema[sec]:
-            raise ConfigError(f"--set {item!r}: unknown config key {key!r}")
-        kind = type(schema[sec][name])
+    for key, values, default in _set_items(items, "KEY=V1,V2,... (e.g. boundary.inflow_velocity=0.4,0.5)"):
+        kind = type(default)
         if kind is list:
             raise ConfigError(f"--set {key}: a list-valued key cannot be swept from the command line")
         out = []
@@ -117,8 +120,6 @@ def _parse_sets(items) -> dict:
                 out.append({"true": True, "false": False}[v.lower()] if kind is bool else kind(v))
             except (KeyError, ValueError):
                 raise ConfigError(f"--set {key}: value {v!r} is not a {kind.__name__}") from None
-        if key in sets:
-            raise ConfigError(f"--set {key}: given twice")
         sets[key] = out
     return sets
 

@@ -1,7 +1,8 @@
 """The device layout a step is being traced for (set by :func:`fluidbed_jax.sharding.sharded_step`).
 
 Kernels that partition better by hand than by XLA's partitioner (the pressure solve's transposes,
-:mod:`fluidbed_jax.fluid.poisson`) read it while they are traced; outside a sharded step it is
+:mod:`fluidbed_jax.fluid.poisson`; the immersed boundary's blocked transfers,
+:mod:`fluidbed_jax.ib.transfer`) read it while they are traced; outside a sharded step it is
 ``None`` and they trace their single-device form.
 """
 

@@ -10,11 +10,18 @@ amount and needs no particle migration.
 
 The partitioning itself is XLA's (GSPMD): the step is the single-device step, with the state's
 layout pinned at its entry and exit by :func:`jax.lax.with_sharding_constraint`; stencils along the
-split axis exchange one-cell halos. The pressure solve is partitioned by hand
-(:meth:`fluidbed_jax.fluid.poisson.PressureSolver.sharded`): its transforms along the split axis need
-that whole axis on one device, so the field is transposed through the mesh (an all-to-all from slabs
-along x to slabs along y, or back) between the transforms, two all-to-alls per solve, where XLA's own
-partitioning sums the split contraction over devices (an all-reduce of the whole field).
+split axis exchange one-cell halos. Two kernels are partitioned by hand, because XLA's own
+partitioning moves whole fields for them; they read the layout being traced from
+:mod:`fluidbed_jax.layout`:
+
+* the pressure solve (:meth:`fluidbed_jax.fluid.poisson.PressureSolver.sharded`): its transforms
+  along the split axis need that whole axis on one device, so the field is transposed through the
+  mesh (an all-to-all from slabs along x to slabs along y, or back) between the transforms, two
+  all-to-alls per solve (XLA sums the split contraction over devices: an all-reduce of the field);
+* the immersed boundary's interpolation and spreading (:mod:`fluidbed_jax.ib.transfer`): each
+  device works on its block of the padded field plus a halo of W - 1 points from the next device
+  (XLA gathers the whole padded field onto every device for each interpolation).
+
 ``benchmarks/sharding.py`` lists the collectives of a compiled step and their bytes.
 
 A field dimension that the device count does not divide (a staggered component has one face more

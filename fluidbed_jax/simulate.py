@@ -209,6 +209,7 @@ def scene_diagnostics(scene: Scene):
     return functools.partial(diagnostics, grid=scene.grid, map_kw=map_kw)
 
 
+@functools.lru_cache(maxsize=64)
 def compiled_diagnostics(scene: Scene):
     return jax.jit(scene_diagnostics(scene))
 

@@ -43,7 +43,7 @@ def sweep(cfg: Config, sets: dict, steps: int | None = None, every: int | None =
     ``progress(done, total)`` is called after each group.
     """
     members = members_of(sets)
-    if cfg.run.devices > 1 or any(k == "run.devices" for k in sets):
+    if cfg.run.devices > 1 or "run.devices" in sets:
         raise ConfigError("run.devices: a sweep runs its members on one device (set run.devices = 1)")
     for m in members:
         cfg.replace(m)  # validates: fails before any compilation

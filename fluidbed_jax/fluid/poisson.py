@@ -340,7 +340,6 @@ class PressureSolver:
         rh = jnp.fft.rfftn(r)
         return jnp.fft.irfftn(rh * self._inv, s=r.shape).astype(r.dtype)
 
-
     def sharded_applicable(self, axis: int, devices: int) -> bool:
         """Whether :meth:`sharded` applies: a dense or DCT-FFT solve split along x or y, with both
         horizontal cell counts divisible by the device count (otherwise XLA partitions the solve)."""
