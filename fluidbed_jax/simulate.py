@@ -110,7 +110,8 @@ def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid, face_porosit
     ``face_porosity``: for the volume-averaged gas of CFD-DEM, the porosity on the three face
     lattices; the divergence and the boundary fluxes are then those of the superficial velocity
     ``eps u`` (the velocity the continuity equation carries: its divergence is ``-d eps / dt``, and
-    outflow minus inflow is minus the rate of change of the gas volume)."""
+    outflow minus inflow is minus the rate of change of the gas volume), and the kinetic energy is
+    the gas's, ``(1/2) rho eps |u|^2`` summed over the cells."""
     vel = fluid.vel
     carried = vel if face_porosity is None else tuple(e * u for e, u in zip(face_porosity, vel))
     div = ops.divergence(carried, grid)
@@ -119,7 +120,11 @@ def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid, face_porosit
     vmax = jnp.maximum(jnp.maximum(umax[0], umax[1]), umax[2])
     h = grid.spacing
     centred = [ops.cell_centred(vel[c], c, grid) for c in range(3)]
-    ke = 0.5 * params.density * grid.cell_volume * sum(jnp.sum(x * x) for x in centred)
+    if face_porosity is None:
+        ke = 0.5 * params.density * grid.cell_volume * sum(jnp.sum(x * x) for x in centred)
+    else:  # the gas's share of each cell: (1/2) rho eps |u|^2
+        ke = 0.5 * params.density * grid.cell_volume * sum(
+            jnp.sum(ops.cell_centred(carried[c], c, grid) * centred[c]) for c in range(3))
     cfl = params.dt * sum(umax[a] / h[a] for a in range(3))
     flux = ops.boundary_flux(carried, grid)
     kinds = grid.face_kinds()

@@ -177,3 +177,23 @@ def test_run_diagnostics_are_the_volume_averaged_continuity():
     assert abs(float(d["outflow_minus_inflow"])) < 1e-12 * flux
     assert deps_dt > 1.0  # 1/s: the spheres move through the cells
     assert float(d["max_divergence"]) == pytest.approx(deps_dt, rel=1e-9)
+
+
+def test_gas_kinetic_energy_carries_the_porosity():
+    """The CFD-DEM gas's kinetic energy is (1/2) rho eps |u|^2 over the cells: for a uniform velocity
+    U along x on a periodic grid with porosity eps_f on the x-faces, (1/2) rho U^2 V_cell sum_f eps_f
+    (each cell holds the mean of its two faces); without porosities, (1/2) rho U^2 V_box."""
+    from fluidbed_jax.fluid.step import zero_state
+    from fluidbed_jax.grid import PERIODIC
+    from fluidbed_jax.simulate import fluid_diagnostics
+
+    g = Grid((4, 3, 5), (0.004, 0.003, 0.005), ((PERIODIC, PERIODIC),) * 3)
+    st = zero_state(g, jnp.float64)
+    U, rho = 0.7, 1.2
+    st = type(st)(vel=(jnp.full(g.component_shape(0), U),) + st.vel[1:], p=st.p, tendency=st.tendency, time=st.time, step=st.step)
+    fp = FluidParams(*(jnp.asarray(x, jnp.float64) for x in (rho, 1.8e-5, 1e-5, np.zeros(3), 0.0)))
+    eps = [jnp.asarray(np.random.default_rng(1).uniform(0.4, 0.9, g.component_shape(c))) for c in range(3)]
+    V = 1e-9
+    assert float(fluid_diagnostics(st, fp, g)["kinetic_energy"]) == pytest.approx(0.5 * rho * U**2 * 60 * V, rel=1e-12)
+    ke = float(fluid_diagnostics(st, fp, g, face_porosity=eps)["kinetic_energy"])
+    assert ke == pytest.approx(0.5 * rho * U**2 * V * float(jnp.sum(eps[0])), rel=1e-12)

@@ -133,3 +133,32 @@ def test_keys_that_shape_the_start_are_refused():
     with pytest.raises(ConfigError, match="inflow ramp"):
         check_request(fb.load_config(bed), "particle_mean_force_z", ["boundary.inflow_velocity"])
     assert check_request(fb.load_config(BED), "particle_mean_force_z", ["boundary.inflow_velocity"], window=(0, 1.0))[1] == (0.0, 8 * 2e-5)
+
+
+@pytest.mark.slow
+def test_steady_array_force_tangent_matches_central_differences():
+    """Forward-mode tangent of a steady state (fixed spheres, periodic box) carried from zero to its
+    own fixed point: d(mean force)/d(viscosity) and d(force on sphere 1)/d(position of sphere 0)
+    against central differences of steady states (float64; steady to 1e-9 per chunk, so the
+    differences with steps 1e-4 mu and 1e-3 d are good to ~1e-5, their truncation ~1e-7)."""
+    from fluidbed_jax.cases._arrays import steady_force_jvp, steady_periodic
+    from fluidbed_jax.cases.random_array import random_array_positions
+
+    x, L = random_array_positions(4, 0.3, 0, 1.0)
+    mu = 1.0 / 20.0
+    kw = dict(density=1.0, velocity=1.0, kernel="roma3", retraction=0.3, iterations=1, dtype="float64", tol=1e-9, cfl=0.25)
+    run = lambda x, mu, chunk=None: steady_periodic(x, 0.5, (L,) * 3, (12,) * 3, viscosity=mu, chunk=chunk, **kw)  # noqa: E731
+    r = run(x, mu)
+    dpos = np.zeros((2, 4, 3))
+    dpos[1, 0, 0] = 1.0
+    j = steady_force_jvp(r, d_positions=dpos, d_viscosity=np.array([1.0, 0.0]), tol=1e-8)
+    assert j["converged"]
+    dmu = 1e-4 * mu
+    fd_mu = (run(x, mu + dmu, r["chunk"])["force_mean"] - run(x, mu - dmu, r["chunk"])["force_mean"]) / (2 * dmu)
+    np.testing.assert_allclose(j["force"][0, :, 0].mean(), fd_mu, rtol=1e-5)
+    h = 1e-3
+    xp, xm = x.copy(), x.copy()
+    xp[0, 0] += h
+    xm[0, 0] -= h
+    fd_x = (run(xp, mu, r["chunk"])["force"] - run(xm, mu, r["chunk"])["force"]) / (2 * h)
+    np.testing.assert_allclose(j["force"][1, :, 0], fd_x, rtol=1e-4, atol=1e-4 * np.max(np.abs(fd_x)))

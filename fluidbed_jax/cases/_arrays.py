@@ -16,7 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..driver import rollout
+import equinox as eqx
+
+from ..driver import final, rollout
 from ..fluid.step import FluidParams, zero_state
 from ..grid import PERIODIC, Grid
 from ..ib import IBParams, IBScene, MarkerLayout, Spheres, auto_marker_count, init_ib_state, make_ib_step
@@ -129,6 +131,81 @@ def steady_periodic(
         "d_over_dx": 2 * radius / h,
         "history": history,
         "state": state,
+        "params": params,
         "grid": grid,
         "scene": scene,
+        "viscous": viscous,
+        "chunk": chunk,
     }
+
+
+@functools.lru_cache(maxsize=8)
+def _tangent_chunk(grid, dtype_name, scene, viscous, n):
+    """``(primals, tangents) -> (fluid tangent, force tangent)`` of ``n`` steps of fixed spheres,
+    batched over the leading axis of the tangents; the primals stay at the steady state."""
+    dtype = jnp.dtype(dtype_name)
+    step = make_ib_step(grid, dtype, scene, viscous=viscous, poisson="fft", mean_flow_axes=(0,))
+    run = final(step, n)
+
+    def advance(pos, radius, viscosity, fluid_dyn, fluid_static, params, spheres):
+        fluid = eqx.combine(fluid_dyn, fluid_static)
+        fp = eqx.tree_at(lambda f: f.viscosity, params.fluid, viscosity)
+        sph = Spheres(pos=pos, vel=spheres.vel, omega=spheres.omega)
+        state = init_ib_state(fluid, sph, scene, grid, radius)
+        state = run(state, IBParams(fluid=fp, radius=radius))
+        return eqx.partition(state.fluid, eqx.is_inexact_array)[0], state.force
+
+    def chunk(primals, tangents):
+        def one(t):
+            return jax.jvp(lambda *x: advance(*x, *primals[4:]), primals[:4], t)[1]
+
+        return jax.vmap(one)(tangents)
+
+    return jax.jit(chunk)
+
+
+def steady_force_jvp(r, d_positions=None, d_radius=None, d_viscosity=None, *, tol=1e-6, max_steps=200_000):
+    """Derivatives of the steady force on each sphere of a :func:`steady_periodic` result, forward mode.
+
+    The tangent of the state is carried through chunks of steps from zero, with the primal held at
+    the steady state, until the force tangent changes by less than ``tol`` (relative to its largest
+    component) over a chunk: the tangent of a contracting step converges to the derivative of its
+    fixed point (the steady state) at the rate the flow itself relaxed. ``dt`` is held fixed.
+
+    Args:
+        r: the dict returned by :func:`steady_periodic`.
+        d_positions: ``(K, N, 3)`` tangent directions of the sphere centres (m), or ``None``.
+        d_radius, d_viscosity: ``(K,)`` tangents of the radius (m) and viscosity (Pa s), or ``None``.
+            ``K`` directions are advanced together (``vmap``).
+
+    Returns:
+        dict: ``force`` ``(K, N, 3)`` the derivative of each sphere's steady force (N per unit of
+        the direction), ``steps``, ``converged``, ``wall_s``, ``compile_s``.
+    """
+    state, params, grid, scene = r["state"], r["params"], r["grid"], r["scene"]
+    dtype = state.fluid.vel[0].dtype
+    K = next(len(t) for t in (d_positions, d_radius, d_viscosity) if t is not None)
+    pos = state.spheres.pos
+    tz = lambda t, shape: jnp.zeros((K,) + shape, dtype) if t is None else jnp.asarray(t, dtype)  # noqa: E731
+    fluid_dyn, fluid_static = eqx.partition(state.fluid, eqx.is_inexact_array)
+    primals = (pos, params.radius, params.fluid.viscosity, fluid_dyn, fluid_static, params, state.spheres)
+    t_fluid = jax.tree_util.tree_map(lambda x: jnp.zeros((K,) + x.shape, x.dtype), fluid_dyn)
+    tangents = [tz(d_positions, pos.shape), tz(d_radius, ()), tz(d_viscosity, ()), t_fluid]
+    fn = _tangent_chunk(grid, jnp.dtype(dtype).name, scene, r["viscous"], r["chunk"])
+    t0 = time.perf_counter()
+    compiled = fn.lower(primals, tuple(tangents)).compile()
+    t_compile = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    prev, steps, converged = None, 0, False
+    while steps < max_steps:
+        t_fluid, dF = compiled(primals, tuple(tangents))
+        tangents[3] = t_fluid
+        steps += r["chunk"]
+        dF = np.asarray(dF)
+        if not np.all(np.isfinite(dF)):
+            raise RuntimeError(f"non-finite force tangent after {steps} steps")
+        if prev is not None and np.max(np.abs(dF - prev)) <= tol * max(np.max(np.abs(dF)), 1e-300):
+            converged = True
+            break
+        prev = dF
+    return {"force": dF, "steps": steps, "converged": converged, "wall_s": time.perf_counter() - t0, "compile_s": t_compile}
