@@ -211,10 +211,14 @@ def _float_codec(template, dtype):
 
 
 def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | None = None, segment: int | None = None,
-                   checkpointing: str = "segments", checkpoints: int | None = None):
-    """``(f, theta0)``: ``f(theta) -> scalar``, ``theta`` a dict ``key -> value`` (SI, the config's units).
+                   checkpointing: str = "segments", checkpoints: int | None = None, start=None):
+    """``(f, theta0)``: ``f(theta, state=None) -> scalar``, ``theta`` a dict ``key -> value`` (SI, the config's units).
 
     ``f`` is pure and jit-able; differentiate it with :func:`jax.grad`, :func:`jax.jvp` or vmap it.
+    ``state``: the start (a state of the config's scene, e.g. a run file's checkpoint, or the members
+    of an ensemble of starts through one compiled ``f``); ``None``: the state of ``start``.
+    ``start``: ``(scene, state)``, e.g. ``simulate.checkpoint_state(run_file)[1:]``; ``None``: the
+    config's scene and initial state.
     ``checkpointing``: ``"segments"`` (``jax.checkpoint`` per segment of ``segment`` steps),
     ``"store"`` (every step kept) or ``"recursive"`` (diffrax's ``RecursiveCheckpointAdjoint`` with
     ``checkpoints`` stored states, default diffrax's; reverse mode only).
@@ -224,9 +228,10 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
     if checkpointing == "store":
         segment = 0
     n, (t0, t1) = check_request(cfg, objective, wrt, window, steps)
-    scene = scene_from_config(cfg)
+    scene, state0 = (scene_from_config(cfg), None) if start is None else start
     step = make_step(scene)
-    state0 = initial_state(cfg, scene)
+    if state0 is None:
+        state0 = initial_state(cfg, scene)
     params0 = params_from_config(cfg, scene)
     dt = cfg.run.dt
     # weight of each step's diagnostic: 1 / count for the steps whose end time is inside the window
@@ -280,8 +285,9 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
 
         solver = _StepSolver(one_step)
 
-        def f_recursive(theta):
-            y0 = (jnp.zeros((), state0_dtype), encode((state0, jnp.zeros((), jnp.int32))))
+        def f_recursive(theta, state=None):
+            start = state0 if state is None else state
+            y0 = (jnp.zeros((), state0_dtype), encode((start, jnp.zeros((), jnp.int32))))
             sol = diffrax.diffeqsolve(
                 diffrax.ODETerm(lambda t, y, a: y), solver, t0=jnp.asarray(0, state0_dtype), t1=jnp.asarray(n, state0_dtype),
                 dt0=jnp.asarray(1, state0_dtype), y0=y0, args=with_theta(theta),
@@ -292,10 +298,10 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
 
         return f_recursive, theta0
 
-    def f(theta):
+    def f(theta, state=None):
         p = with_theta(theta)
         acc0 = jnp.zeros((), state0_dtype)
-        carry = (state0, acc0)
+        carry = (state0 if state is None else state, acc0)
         w = jnp.asarray(weights, state0_dtype)
         if full > 0:
             ws = w[: full * seg].reshape(full, seg)
