@@ -88,6 +88,7 @@ class ParticlesSection:
     packing_restitution: float = 0.5
     packing_friction: float = 0.1
     top_sieve: bool = False
+    sieve_gap: float = 0.0  # grid spacings from the outflow face to the sieve; 0: the least, sieve_gap()
     hold_mean_velocity: bool = False
     seed: int = 0
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -250,7 +251,7 @@ class Config:
         if self.particles.top_sieve and self.fluid.enabled:
             from .ib.kernels import KERNELS  # lazy: config loading stays free of jax
 
-            gap = sieve_gap(KERNELS[self.ib.kernel][1], self.ib.retraction)
+            gap = self.particles.sieve_gap or sieve_gap(KERNELS[self.ib.kernel][1], self.ib.retraction)
             for a, (lo, hi) in enumerate(self.bc):
                 if hi == "outflow":
                     size[a] -= gap * self.spacing[a]
@@ -403,6 +404,16 @@ def _check_particles(cfg: Config) -> None:
         raise ConfigError("particles.top_sieve = true: needs an outflow face on a high side (x_hi, y_hi or z_hi)")
     if pt.top_sieve and any(lo == "outflow" for lo, _ in cfg.bc):
         raise ConfigError("particles.top_sieve = true: an outflow face on a low side is not supported; put it on the high side")
+    if pt.sieve_gap and not pt.top_sieve:
+        raise ConfigError(f"particles.sieve_gap = {pt.sieve_gap:g}: needs particles.top_sieve = true")
+    if pt.sieve_gap and cfg.fluid.enabled:
+        from .ib.kernels import KERNELS  # lazy: config loading stays free of jax
+
+        least = sieve_gap(KERNELS[cfg.ib.kernel][1], cfg.ib.retraction)
+        if pt.sieve_gap < least:
+            raise ConfigError(f"particles.sieve_gap = {pt.sieve_gap:g}: must be 0 (the least gap) or >= {least:g} grid "
+                              f"spacings (kernel {cfg.ib.kernel}, retraction {cfg.ib.retraction:g}), so that the "
+                              "kernel support of a sphere on the sieve stays clear of the outflow face")
     lo, hi = cfg.particle_region()
     box = cfg.particle_box()
     for a in range(3):

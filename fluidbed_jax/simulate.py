@@ -288,9 +288,10 @@ def state_from_arrays(arrays: dict, template, added: tuple = ()):
 
 
 # keys a restart may change: the run's length and output, and a particle sieve below the outflow
-# (it adds walls for the spheres with empty contact histories, _add_sieve_walls; spheres above it are refused)
+# (it adds walls for the spheres with empty contact histories, _add_sieve_walls) or its height
+# (spheres above it are refused)
 _RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("run", "devices"), ("run", "shard_axis"),
-                      ("particles", "top_sieve")}
+                      ("particles", "top_sieve"), ("particles", "sieve_gap")}
 
 
 def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:

@@ -82,6 +82,8 @@ BAD = [
     (_p(particles={"hold_mean_velocity": True}), ["particles.hold_mean_velocity", "periodic on every axis"]),
     (_p(particles={"top_sieve": True, "region": [0, 0, 0, 0.004, 0.003, 0.008]}), ["particles.region", "sieve"]),
     (_p(particles={"top_sieve": True}, boundary={"z_lo": "periodic", "z_hi": "periodic"}), ["particles.top_sieve", "outflow face"]),
+    (_p(particles={"sieve_gap": 4.0}), ["particles.sieve_gap", "particles.top_sieve = true"]),
+    (_p(particles={"top_sieve": True, "sieve_gap": 1.5}), ["particles.sieve_gap", ">= 2", "outflow face"]),
     (_p(ib={"kernel": "gauss"}), ["ib.kernel", "'roma3'"]),
     (_p(ib={"iterations": 0}), ["ib.iterations", "[1, 20]"]),
     (_p(collisions={"substeps": 1, "contact_substeps": 20}), ["run.dt", "contact duration", "collisions.substeps"]),
@@ -193,3 +195,13 @@ def test_shipped_configs_load_and_plan(path, capsys):
     plan = json.loads(capsys.readouterr().out)
     assert plan["cfl"] <= cfg.numerics.max_cfl
     assert plan["steps"] == cfg.run.steps
+
+
+def test_sieve_gap_sets_the_sieve_height():
+    """The spheres' box ends particles.sieve_gap grid spacings below the outflow (2 by default)."""
+    base = _p(particles={"top_sieve": True})
+    h = from_dict(base).spacing[2]
+    top = from_dict(base).domain.size[2]
+    assert from_dict(base).particle_box()[2] == pytest.approx(top - 2 * h, rel=1e-12)
+    moved = from_dict(_p(particles={"top_sieve": True, "sieve_gap": 6.5}))
+    assert moved.particle_box()[2] == pytest.approx(top - 6.5 * h, rel=1e-12)
