@@ -111,6 +111,10 @@ def main():
     ap.add_argument("--spheres", type=int, default=64)
     ap.add_argument("--fd-seeds", type=int, default=1)
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "drag_slopes.jsonl"))
+    ap.add_argument("--figure", default=None, help="PNG: F(phi) of the static arrays in --arrays (seed means), "
+                    "Beetstra's curve and the AD tangents of --out at this phi, Re, d/dx, mdf")
+    ap.add_argument("--arrays", default=str(Path(__file__).parent / "results" / "static_arrays.jsonl"))
+    ap.add_argument("--array-spheres", type=int, default=108)
     a = ap.parse_args()
     out = Path(a.out)
     rows = [json.loads(line) for line in out.read_text().splitlines()] if out.exists() else []
@@ -126,7 +130,42 @@ def main():
             f.write(json.dumps(row) + "\n")
         rows.append(row)
     sel = [r for r in rows if key(r)[:5] == (a.phi, a.re, a.d_over_dx, a.mdf, a.spheres)]
-    print(json.dumps(summary(sel, a.phi, a.re), indent=1))
+    summ = summary(sel, a.phi, a.re)
+    print(json.dumps(summ, indent=1))
+    if a.figure:
+        figure(a, summ)
+
+
+def figure(a, summ):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [json.loads(line) for line in Path(a.arrays).read_text().splitlines()]
+    pts = {}
+    for r in rows:
+        p = r["params"]
+        if (p["target_d_over_dx"] == a.d_over_dx and p["mdf"] == a.mdf and p["spheres"] == a.array_spheres
+                and abs(p["re"] - a.re) < 1e-9):
+            pts.setdefault(p["phi"], []).append(r["measured"]["F"])
+    phis = np.array(sorted(pts))
+    mean = np.array([np.mean(pts[p]) for p in phis])
+    se = np.array([np.std(pts[p], ddof=1) / math.sqrt(len(pts[p])) for p in phis])
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    grid = np.linspace(0.38, 0.49, 50)
+    ax.plot(grid, [float(beetstra(1 - g, a.re)) for g in grid], "k-", lw=1, label="Beetstra et al. (2007)")
+    ax.errorbar(phis, mean, yerr=se, fmt="o", color="C0", label=f"DNS, {a.array_spheres} spheres, seed means")
+    F0, s0 = summ["F"]["mean"], summ["dF_dphi"]["mean"]
+    t = np.array([a.phi - 0.03, a.phi + 0.03])
+    ax.plot(t, F0 + s0 * (t - a.phi), "C3--", label=f"AD: spheres grown in place, dF/dphi = {s0:.1f}")
+    ax.set_xlabel("solid fraction phi")
+    ax.set_ylabel("F = drag / (3 pi mu d U)")
+    ax.set_title(f"static random arrays, Re = {a.re}, d/dx = {a.d_over_dx:g}, {a.mdf} forcing pass(es)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    Path(a.figure).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(a.figure, dpi=120)
 
 
 if __name__ == "__main__":
