@@ -61,6 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .calibration import correction
 from .closures import coarse_grain as cg
 from .closures.drag import get_closure
 from .fluid import operators as ops
@@ -134,11 +135,13 @@ class CFDDEMState(eqx.Module):
 
 class CFDDEMParams(eqx.Module):
     """Differentiable parameters: the gas's (``FluidParams``: density, viscosity, dt, inflow), the
-    particles' and the factor on the closure's drag."""
+    particles', the factor on the closure's drag, and the coefficients ``(a0, a1, a2)`` of the
+    correction ``exp(a0 + a1 (1 - eps) + a2 T*)`` (:mod:`fluidbed_jax.calibration`)."""
 
     fluid: FluidParams
     particles: ParticleParams
     drag_scale: jnp.ndarray = eqx.field(converter=jnp.asarray, default=1.0)
+    correction: jnp.ndarray = eqx.field(converter=jnp.asarray, default=(0.0, 0.0, 0.0))
 
 
 def _node_volumes(grid: Grid, lattice):
@@ -272,7 +275,22 @@ def particle_gas_force(gas: GasState, ps: ParticleState, params: CFDDEMParams, s
     speed = jnp.sqrt(jnp.sum(slip * slip, axis=-1))
     re = fp.density * d * eps * speed / fp.viscosity
     K = 3.0 * math.pi * fp.viscosity * d * eps * get_closure(scene.closure)(eps, re) * params.drag_scale
+    K = K * correction(params.correction, eps, local_temperature(ps.pos, ps.vel, grid, fp.inflow_velocity))
     return K[:, None] * slip, -vp * gradp
+
+
+def local_temperature(pos, vel, grid: Grid, u0):
+    """``T* = theta / U0^2`` of each particle: ``theta`` its squared velocity fluctuation about the mean
+    velocity of the particles of its cell, per component (the a-priori analysis's
+    ``velocity_fluctuation_sq``); 0 without an inflow velocity."""
+    idx = [jnp.clip(jnp.floor(pos[:, a] / grid.spacing[a]).astype(jnp.int32), 0, grid.shape[a] - 1) for a in range(3)]
+    flat = (idx[0] * grid.shape[1] + idx[1]) * grid.shape[2] + idx[2]
+    n = math.prod(grid.shape)
+    count = jax.ops.segment_sum(jnp.ones_like(pos[:, 0]), flat, num_segments=n)
+    mean = jax.ops.segment_sum(vel, flat, num_segments=n) / jnp.maximum(count, 1.0)[:, None]
+    theta = jnp.sum((vel - mean[flat]) ** 2, axis=-1) / 3.0
+    u2 = jnp.asarray(u0) ** 2
+    return jnp.where(u2 > 0, theta / jnp.where(u2 > 0, u2, 1.0), 0.0)
 
 
 def init_gas(pos, radius, scene: CFDDEMScene) -> GasState:

@@ -8,6 +8,7 @@
     fluidbed validate CASE [--option value ...] [--json]
     fluidbed xdmf RUN.h5
     fluidbed sweep CONFIG --set KEY=V1,V2,... [--set ...] [--steps N] [--every K] [--out PATH] [--overwrite] [--json]
+    fluidbed calibrate ANALYSIS.nc [--closure NAME] [--filter exact|gaussian] [--json]
 
 
 Bad input (config, arguments, files) prints one ``error:`` line and exits with status 2; a run that
@@ -304,6 +305,29 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+def _cmd_calibrate(args) -> int:
+    from .calibration import calibrate
+
+    path = Path(args.analysis)
+    if not path.is_file():
+        return _fail(f"analysis {str(path)!r}: not found (make it with: fluidbed analyze RUN.h5)")
+    try:
+        out = calibrate(path, args.closure, args.filter)
+    except (ValueError, KeyError, OSError) as exc:
+        msg = str(exc).strip("'\"")
+        return _fail(f"analysis {str(path)!r}: {msg} (an analysis dataset from fluidbed analyze is needed)")
+    if args.json:
+        print(json.dumps(json_safe(out)))
+        return 0
+    print(f"closure {out['closure']} ({out['filter']} filter): <eps> = {out['mean_porosity']:.3f}, "
+          f"<T*> = {out['mean_temperature']:.3g}; the drag_scale that matches the means: {out['drag_scale_for_eq1']:.4f}")
+    for form, r in out["fits"].items():
+        a = ", ".join(f"{x:.4g}" for x in r["coefficients"])
+        print(f"  {form:>22}: cfd_dem.correction = [{a}]  loss {r['loss_before']:.4g} -> {r['loss_after']:.4g}, "
+              f"eq1_total {r['eq1_total_before']:.3f} -> {r['eq1_total_after']:.3f}")
+    return 0
+
+
 def _is_cfd_dem_run(path) -> bool:
     from .config import load_config
     from .io import open_run, run_config
@@ -424,6 +448,11 @@ def build_parser():
     a.add_argument("--cell-diameters", type=float, default=3.0, help="DEM cell size in particle diameters (paper: ~3)")
     a.add_argument("--overwrite", action="store_true")
     a.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    k = sub.add_parser("calibrate", help="fit a correction exp(a0 + a1 (1 - eps) + a2 T*) to a closure on fluidbed analyze's dataset")
+    k.add_argument("analysis", help="the analysis dataset (RUN_analysis.nc) of fluidbed analyze")
+    k.add_argument("--closure", default="beetstra", help="the closure to correct (default beetstra)")
+    k.add_argument("--filter", default="exact", help="the porosity filter of the analysis (exact or gaussian)")
+    k.add_argument("--json", action="store_true", help="print the fits as one JSON object")
     s = sub.add_parser("sensitivity", help="gradient of a time-averaged diagnostic with respect to config keys")
     s.add_argument("config")
     s.add_argument("--objective", required=True, help="a diagnostic of the run file (e.g. kinetic_energy, bed_height_mean)")
@@ -471,6 +500,8 @@ def main(argv=None) -> int:
         return _cmd_xdmf(args)
     if args.command == "sweep":
         return _cmd_sweep(args)
+    if args.command == "calibrate":
+        return _cmd_calibrate(args)
     return _cmd_validate(args)
 
 

@@ -122,6 +122,8 @@ class CFDDEMSection:
 
     closure: str = "beetstra"
     drag_scale: float = 1.0
+    # coefficients (a0, a1, a2) of exp(a0 + a1 (1 - eps) + a2 T*) on the closure's drag (fluidbed calibrate)
+    correction: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mapping: Literal["trilinear", "pcm", "gaussian"] = "trilinear"
     smoothing_length: float = 0.0
 
@@ -452,6 +454,12 @@ def _check_cfd_dem(cfg: Config) -> None:
         raise ConfigError(f"cfd_dem.closure = {c.closure!r}: must be one of {', '.join(CLOSURES)}")
     if not c.drag_scale > 0:
         raise ConfigError(f"cfd_dem.drag_scale = {c.drag_scale}: must be > 0 (1 = the closure as published)")
+    if any(abs(a) > 50 for a in c.correction):
+        raise ConfigError(f"cfd_dem.correction = {list(c.correction)}: coefficients of exp(a0 + a1 (1 - eps) + a2 T*) "
+                          "must lie in [-50, 50] (0, 0, 0: the closure as published)")
+    if c.correction[2] != 0 and not cfg.boundary.inflow_velocity > 0:
+        raise ConfigError("cfd_dem.correction: a2 (the granular-temperature term, T* = theta / U0^2) needs an inflow "
+                          "velocity U0 > 0")
     if pt.motion == "prescribed":
         raise ConfigError("particles.motion = 'prescribed': run.model = 'cfd-dem' takes 'free' or 'fixed' particles")
     if (c.mapping == "gaussian") != (c.smoothing_length > 0) or c.smoothing_length < 0:

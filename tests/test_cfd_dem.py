@@ -197,3 +197,32 @@ def test_gas_kinetic_energy_carries_the_porosity():
     assert float(fluid_diagnostics(st, fp, g)["kinetic_energy"]) == pytest.approx(0.5 * rho * U**2 * 60 * V, rel=1e-12)
     ke = float(fluid_diagnostics(st, fp, g, face_porosity=eps)["kinetic_energy"])
     assert ke == pytest.approx(0.5 * rho * U**2 * V * float(jnp.sum(eps[0])), rel=1e-12)
+
+
+def test_drag_correction_factor(periodic_suspension):
+    """cfd_dem.correction multiplies each particle's drag by exp(a0 + a1 (1 - eps) + a2 T*), with eps
+    the porosity interpolated to the particle and T* its squared velocity fluctuation about its cell's
+    mean particle velocity, per component, over U0^2; (0, 0, 0) leaves the drag unchanged bitwise."""
+    import equinox as eqx
+
+    from fluidbed_jax.closures import coarse_grain as cg
+
+    scene, params, states = periodic_suspension
+    st = states[-1]
+    with jax.enable_x64(True):
+        base, _ = cd.particle_gas_force(st.gas, st.particles, params, scene)
+        p0 = eqx.tree_at(lambda p: p.correction, params, jnp.zeros(3))
+        np.testing.assert_array_equal(np.asarray(cd.particle_gas_force(st.gas, st.particles, p0, scene)[0]), np.asarray(base))
+        fp = eqx.tree_at(lambda f: f.inflow_velocity, params.fluid, jnp.asarray(0.5))
+        p1 = eqx.tree_at(lambda p: (p.correction, p.fluid), params, (jnp.asarray([0.3, 1.5, 2.0]), fp))
+        got = np.asarray(cd.particle_gas_force(st.gas, st.particles, p1, scene)[0])
+        eps = np.asarray(cg.interpolate(st.gas.eps, scene.grid, st.particles.pos, **scene.map_kw))
+        pos, vel = np.asarray(st.particles.pos), np.asarray(st.particles.vel)
+        cell = [tuple(c) for c in np.floor(pos / 0.003).astype(int)]
+        theta = np.empty(len(pos))
+        for i, c in enumerate(cell):
+            members = [j for j, cj in enumerate(cell) if cj == c]
+            theta[i] = np.sum((vel[i] - vel[members].mean(axis=0)) ** 2) / 3.0
+        assert np.ptp(theta) > 0  # cells with several particles
+        factor = np.exp(0.3 + 1.5 * (1 - eps) + 2.0 * theta / 0.25)
+        np.testing.assert_allclose(got, factor[:, None] * np.asarray(base), rtol=1e-12)
