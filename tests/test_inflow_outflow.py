@@ -82,3 +82,50 @@ def test_inflow_ramp_is_linear_and_conserves_mass():
     expected = 0.5 * area * np.minimum(1.0, np.asarray(t) / 2e-3)
     np.testing.assert_allclose(np.asarray(q_in), expected, rtol=1e-12)
     assert np.all(np.abs(np.asarray(imb)) < 1e-12 * area)
+
+
+def _channel(N):
+    """Plane channel (walls at y = 0, H; periodic x; uniform inflow U at z = 0, outflow at z = 6 H),
+    Re = U H / nu = 1, run to steady state (12 H / U) with Crank-Nicolson viscosity: the steady w at
+    the faces z = 5 H, the cell-centre pressure, the spacing."""
+    H, U, L = 1e-3, 0.01, 6e-3
+    h = H / N
+    nz = round(L / h)
+    dt = 0.15 * h / U
+    steps = int(12 * H / U / dt)
+    cfg = load_config({
+        "run": {"steps": steps, "dt": dt, "precision": "float64"},
+        "domain": {"size": [2 * h, H, L], "cells": [2, N, nz]},
+        "fluid": {"density": 1.0, "viscosity": U * H},
+        "numerics": {"viscous": "crank-nicolson"},
+        "boundary": {"x_lo": "periodic", "x_hi": "periodic", "y_lo": "wall", "y_hi": "wall",
+                     "z_lo": "inflow", "z_hi": "outflow", "inflow_velocity": U},
+        "initial": {"kind": "uniform", "velocity": [0.0, 0.0, U]},
+    })  # fmt: skip
+    scene = scene_from_config(cfg)
+    step = make_step(scene)
+    params = params_from_config(cfg, scene)
+    s = jax.jit(lambda s: jax.lax.fori_loop(0, steps, lambda i, s: step(s, params), s))(initial_state(cfg, scene))
+    return np.asarray(s.vel[2])[0, :, round(5 * N)], np.asarray(s.p)[0], h, H, U
+
+
+@pytest.mark.slow
+def test_channel_develops_poiseuille_at_second_order_with_zero_outflow_pressure():
+    """Downstream of the uniform inflow the channel flow is plane Poiseuille, w = (3/2) U (1 - eta^2),
+    dp/dz = -12 mu U / H^2, and the outflow face holds p = 0 (the last cell centre, h/2 upstream,
+    at |dp/dz| h / 2). The MAC scheme is second order: the errors fall by ~4 per halving of h."""
+    vel_err, grad_err, outflow = [], [], []
+    for N in (8, 16, 32):
+        w, p, h, H, U = _channel(N)
+        eta = 2 * (np.arange(N) + 0.5) * h / H - 1
+        vel_err.append(np.max(np.abs(w - 1.5 * U * (1 - eta**2))) / U)
+        G = -12 * (U * H) * U / H**2
+        k4, k5 = round(4 * N), round(5 * N)
+        dpdz = (p[:, k5].mean() - p[:, k4].mean()) / ((k5 - k4) * h)
+        grad_err.append(abs(dpdz / G - 1))
+        outflow.append(p[:, -1].mean() / (abs(G) * h / 2))
+    for e in (vel_err, grad_err):
+        orders = np.log2(np.asarray(e[:-1]) / np.asarray(e[1:]))
+        assert np.all((orders > 1.7) & (orders < 2.3)), (e, orders)
+    assert vel_err[-1] < 2e-3 and grad_err[-1] < 3e-3
+    np.testing.assert_allclose(outflow, 1.0, atol=0.04)
