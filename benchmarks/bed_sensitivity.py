@@ -59,6 +59,7 @@ def main(argv=None):
     starts = [state]
     for _ in range(a.members - 1):
         starts.append(advance(scene, starts[-1], params, a.spacing, chunk=min(a.spacing, 500)))
+    jax.block_until_ready(starts[-1])
     t_starts = time.perf_counter() - t0
     res = {"run": str(a.run), "model": cfg.run.model, "members": a.members, "spacing_steps": a.spacing, "steps": a.steps,
            "dt": cfg.run.dt, "rel_step": a.rel_step, "starts_s": t_starts, "objectives": {}}
