@@ -275,7 +275,9 @@ def particle_gas_force(gas: GasState, ps: ParticleState, params: CFDDEMParams, s
     speed = jnp.sqrt(jnp.sum(slip * slip, axis=-1))
     re = fp.density * d * eps * speed / fp.viscosity
     K = 3.0 * math.pi * fp.viscosity * d * eps * get_closure(scene.closure)(eps, re) * params.drag_scale
-    K = K * correction(params.correction, eps, local_temperature(ps.pos, ps.vel, grid, fp.inflow_velocity))
+    # in the scene's precision: a default (0, 0, 0) built under x64 must not promote a float32 step
+    coef = jnp.asarray(params.correction).astype(dtype)
+    K = K * correction(coef, eps, local_temperature(ps.pos, ps.vel, grid, fp.inflow_velocity).astype(dtype))
     return K[:, None] * slip, -vp * gradp
 
 
