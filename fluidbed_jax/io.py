@@ -29,6 +29,36 @@ import xarray as xr
 
 from .grid import AXES, Grid
 
+
+# A reader of a live run file (fluidbed analyze, open_run, ParaView) holds HDF5's file lock while
+# it reads; the run driver's next write then waits for it instead of failing.
+APPEND_WAIT_S = 900.0
+
+
+def _locked(exc: OSError) -> bool:
+    return getattr(exc, "errno", None) == 11 or "unable to lock file" in str(exc)
+
+
+def _open_append(path, opener=None):
+    """``h5netcdf.File(path, "a")`` (or ``opener(path, "a")``), waiting up to :data:`APPEND_WAIT_S`
+    while another process holds the file's lock (a warning names the wait)."""
+    import time
+    import warnings
+
+    opener = opener or h5netcdf.File
+    t0, warned = time.monotonic(), False
+    while True:
+        try:
+            return opener(path, "a")
+        except OSError as exc:
+            if not _locked(exc) or time.monotonic() - t0 > APPEND_WAIT_S:
+                raise
+            if not warned:
+                warnings.warn(f"run file {str(path)!r} is locked by another process (a reader such as fluidbed "
+                              f"analyze?); waiting up to {APPEND_WAIT_S:g} s to write", RuntimeWarning, stacklevel=3)
+                warned = True
+            time.sleep(1.0)
+
 SNAPSHOT_DIM = "time"
 DIAG_DIM = "diag_time"
 CENTRE_DIMS = AXES
@@ -142,14 +172,14 @@ def _append(f, dim, var_values: dict):
 
 
 def append_diagnostics(path: Path, time: float, step: int, diags: dict) -> None:
-    with h5netcdf.File(path, "a") as f:
+    with _open_append(path) as f:
         vals = {DIAG_DIM: time, "diag_step": step}
         vals.update({k: float(v) for k, v in diags.items() if k in f.variables})
         _append(f, DIAG_DIM, vals)
 
 
 def append_snapshot(path: Path, time: float, step: int, vel, p, particles: dict | None = None) -> None:
-    with h5netcdf.File(path, "a") as f:
+    with _open_append(path) as f:
         vals = {SNAPSHOT_DIM: time, "step": step}
         if vel is not None:
             vals["p"] = np.asarray(p)
@@ -201,7 +231,7 @@ def write_checkpoint(path: Path, arrays: dict, attrs: dict | None = None) -> Non
     """
     # netCDF has no booleans: flags are stored as int8 (the state template restores the dtype)
     arrays = {k: (np.asarray(v).astype(np.int8) if np.asarray(v).dtype == bool else np.asarray(v)) for k, v in arrays.items()}
-    with h5netcdf.File(path, "a") as f:
+    with _open_append(path) as f:
         if "checkpoint" in f.groups:
             g = f.groups["checkpoint"]
             same = set(g.variables) == set(arrays) and all(g.variables[k].shape == a.shape for k, a in arrays.items())
@@ -209,9 +239,9 @@ def write_checkpoint(path: Path, arrays: dict, attrs: dict | None = None) -> Non
                 f.close()
                 import h5py
 
-                with h5py.File(path, "a") as h:
+                with _open_append(path, h5py.File) as h:
                     del h["checkpoint"]
-                f = h5netcdf.File(path, "a")
+                f = _open_append(path)
         try:
             if "checkpoint" not in f.groups:
                 g = f.create_group("checkpoint")
@@ -270,7 +300,7 @@ def drop_records_after(path: Path, step: int) -> int:
     continues from the checkpoint and would record that chunk again: its stale records go first.
     """
     dropped = 0
-    with h5netcdf.File(path, "a") as f:
+    with _open_append(path) as f:
         for dim, steps in ((DIAG_DIM, "diag_step"), (SNAPSHOT_DIM, "step")):
             if steps not in f.variables:
                 continue
@@ -287,7 +317,7 @@ def drop_records_after(path: Path, step: int) -> int:
 def update_config(path: Path, config: dict) -> None:
     """Store the config a restart runs with as the run's ``config`` attr; a different earlier one moves to
     ``previous_configs`` (a JSON list, oldest first), so the file names every config that made it."""
-    with h5netcdf.File(path, "a") as f:
+    with _open_append(path) as f:
         old = f.attrs["config"]
         new = json.dumps(config)
         if old == new:

@@ -122,3 +122,31 @@ def test_sigkill_of_a_bed_run_then_restart_is_bitwise(tmp_path, precision, mode)
     config["run"]["precision"] = precision
     got, want = _killed_then_restarted(tmp_path, config, mode)
     _assert_same_file(got, want)
+
+
+def test_write_waits_for_a_reader_holding_the_lock(tmp_path):
+    """A reader of a live run file (another process holding HDF5's lock) delays the driver's next
+    write, with a warning, instead of failing it; the write then lands."""
+    import subprocess
+    import sys
+    import time
+
+    import h5netcdf
+
+    from fluidbed_jax import io as fio
+
+    path = tmp_path / "r.h5"
+    with h5netcdf.File(path, "w") as f:
+        f.dimensions = {fio.DIAG_DIM: None}
+        for name in (fio.DIAG_DIM, "diag_step", "cfl"):
+            f.create_variable(name, (fio.DIAG_DIM,), "f8" if name != "diag_step" else "i8")
+    reader = subprocess.Popen([sys.executable, "-c", f"import h5py, time; f = h5py.File({str(path)!r}, 'r'); "
+                               "print('open', flush=True); time.sleep(2.5)"], stdout=subprocess.PIPE, text=True)
+    assert reader.stdout.readline().strip() == "open"
+    t0 = time.monotonic()
+    with pytest.warns(RuntimeWarning, match="locked by another process"):
+        fio.append_diagnostics(path, 0.5, 7, {"cfl": 0.25})
+    assert time.monotonic() - t0 > 0.5
+    reader.wait()
+    with h5netcdf.File(path, "r") as f:
+        assert float(f.variables["cfl"][0]) == 0.25 and int(f.variables["diag_step"][0]) == 7
