@@ -58,7 +58,8 @@ def fit(data: dict, form: str = "porosity-temperature") -> dict:
     """Least-squares coefficients of :func:`correction` on ``data`` (:func:`dataset_arrays`).
 
     Returns ``{"form", "coefficients": [a0, a1, a2], "loss_before", "loss_after", "eq1_total_before",
-    "eq1_total_after", "gradient_norm", "iterations", "samples"}``: the losses are the mean squared
+    "eq1_total_after", "gradient_norm", "iterations", "success", "samples"}`` (``success``: the steps
+    stopped moving, or no step lowers the loss any more: a minimum to round-off): the losses are the mean squared
     differences over the squared mean DNS force, ``eq1_total`` the ratio of the means
     ``<c F_dem> / <F_dns>`` (the paper's metric; 1 after a good fit).
     """
@@ -85,28 +86,25 @@ def fit(data: dict, form: str = "porosity-temperature") -> dict:
         return x + step, loss(x + step)
 
     x0 = jnp.zeros(k)
-    x, fx, lam, it = x0, loss(x0), 1e-3, 0
-    while it < 100:
+    x, fx, lam, it, converged = x0, loss(x0), 1e-3, 0, False
+    while it < 100 and lam <= 1e12:
         it += 1
         xn, fn = gauss_newton(x, lam)
         if fn <= fx:  # accepted: toward Gauss-Newton
-            done = float(jnp.max(jnp.abs(xn - x))) < 1e-13
+            converged = float(jnp.max(jnp.abs(xn - x))) < 1e-13
             x, fx, lam = xn, fn, lam / 10
-            if done:
+            if converged:
                 break
         else:  # rejected: toward gradient descent
             lam *= 10
-            if lam > 1e12:
-                break
     coef = np.zeros(3)
     coef[:k] = np.asarray(x)
-    res = type("R", (), {"fun": fx, "x": x, "nit": it, "success": it < 100 and lam <= 1e12})
     c = np.asarray(correction(jnp.asarray(coef), eps, tstar))
-    return {"form": form, "coefficients": coef.tolist(), "loss_before": float(loss(x0)), "loss_after": float(res.fun),
+    return {"form": form, "coefficients": coef.tolist(), "loss_before": float(loss(x0)), "loss_after": float(fx),
             "eq1_total_before": float(np.mean(data["F_dem"]) / np.mean(data["F_dns"])),
             "eq1_total_after": float(np.mean(c * data["F_dem"]) / np.mean(data["F_dns"])),
-            "gradient_norm": float(jnp.linalg.norm(jax.grad(loss)(res.x))), "iterations": int(res.nit),
-            "success": bool(res.success), "samples": int(f_dns.shape[0])}
+            "gradient_norm": float(jnp.linalg.norm(jax.grad(loss)(x))), "iterations": it,
+            "success": converged or lam > 1e12, "samples": int(f_dns.shape[0])}
 
 
 def calibrate(analysis, closure: str = "beetstra", filt: str = "exact", forms=tuple(FORMS)) -> dict:

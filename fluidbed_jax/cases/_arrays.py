@@ -12,11 +12,10 @@ import functools
 import math
 import time
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-import equinox as eqx
 
 from ..driver import final, rollout
 from ..fluid.step import FluidParams, zero_state
