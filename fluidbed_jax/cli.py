@@ -195,13 +195,17 @@ def _cmd_plan(args) -> int:
         print(json.dumps(plan))
         return 0
     for k, v in plan.items():
-        print(f"{k:>24}: {v}")
+        if k != "warnings":
+            print(f"{k:>24}: {v}")
+    for msg in plan["warnings"]:
+        print(f"warning: {msg}")
     return 0
 
 
 def plan_dict(cfg) -> dict:
     """What ``fluidbed plan`` states about a config: cells, steps, markers, memory, CFL and viscous
-    numbers, whether it fits one 80 GB GPU. Runs nothing."""
+    numbers, whether it fits one 80 GB GPU, and the stability map's warnings. Runs nothing."""
+    from .config import advisories
     from .fluid.poisson import default_poisson_method
     from .grid import Grid
     from .ib import KERNELS, auto_marker_count
@@ -261,6 +265,7 @@ def plan_dict(cfg) -> dict:
         "velocity_scale_m_s": s["velocity_scale"],
         "cfl": s["cfl"],
         "viscous_number": s["viscous_number"],
+        "warnings": advisories(cfg),
     })
     return plan
 
@@ -485,9 +490,17 @@ def build_parser():
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings on the command line: one line each, ``warning: ...`` on stderr (no source line)."""
+    print(f"warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    import warnings
+
+    warnings.showwarning = _show_warning
     if args.command == "run":
         return _cmd_run(args)
     if args.command == "analyze":

@@ -152,6 +152,11 @@ _SECTIONS = {
 # Explicit Adams–Bashforth 2 is stable for real negative eigenvalues z = lambda dt in [-1, 0]; the
 # 7-point Laplacian's most negative eigenvalue is -4 sum(1/h^2), hence nu dt sum(1/h^2) <= 1/4.
 VISCOUS_LIMIT_AB2 = 0.25
+# Free resolved spheres: the inner-fluid term rho_f V_p dv/dt uses the previous step's acceleration and
+# is cancelled by the inner fluid's share of the IB force (coupled.py), which keeps the coupling stable
+# far below the rho_p / rho_f ~ 1.2 of Uhlmann's (2005) form; measured bounded and accurate down to the
+# lowest ratio of the stability map (a settling sphere, benchmarks/stability.py --part density).
+MIN_FREE_DENSITY_RATIO = 1.02
 # Hard limit of the advective CFL number dt sum(|u_a|/h_a) accepted at all (AB2 + central differences
 # need well below 1; the default max_cfl is 0.5).
 CFL_CEILING = 1.0
@@ -364,9 +369,10 @@ def _check_particles(cfg: Config) -> None:
         ratio = pt.diameter / h[0]
         if ratio < 4.0:
             raise ConfigError(f"particles.diameter = {pt.diameter:g} m is {ratio:.2f} grid spacings: need >= 4 (refine domain.cells)")
-        if pt.density <= 1.2 * cfg.fluid.density and pt.motion == "free":
+        if pt.density < MIN_FREE_DENSITY_RATIO * cfg.fluid.density and pt.motion == "free":
             raise ConfigError(
-                f"particles.density = {pt.density:g}: free spheres need rho_p / rho_f > 1.2 (rigid-body inner-fluid estimate)"
+                f"particles.density = {pt.density:g}: free spheres need rho_p / rho_f >= {MIN_FREE_DENSITY_RATIO} "
+                f"(got {pt.density / cfg.fluid.density:.3g}; the lowest density ratio measured stable)"
             )
     if not 1.0 <= pt.expand <= 4.0:
         raise ConfigError(f"particles.expand = {pt.expand}: must be in [1, 4] (1 = the initial bed as placed)")
@@ -589,6 +595,62 @@ def _check(cfg: Config) -> None:
             f"{VISCOUS_LIMIT_AB2} for numerics.viscous = 'explicit'; allowed run.dt <= {dt_max:.3g} s "
             f"(or numerics.viscous = 'crank-nicolson')"
         )
+
+
+# Measured boundaries of the stability map (benchmarks/stability.py, benchmarks/RESULTS.md "Stability
+# map") behind the warnings of :func:`advisories`: settings inside the refused limits above that run
+# but lose accuracy.
+ACCURATE_CFL = 0.5  # above: the time error of an advected vortex exceeds 2 % over two flow-throughs
+# below: drag errors of simple cubic arrays beyond +-10 % even in dilute arrays (solid fraction
+# 0.06-0.22), by the number of forcing passes: one pass -12 % at d/4 (within 5 % from d/5); three
+# passes +15 ... +28 % at d/4-5, +9 ... +13 % at d/6.5 (within 10 % from d/8)
+ACCURATE_D_OVER_DX = {1: 5.0, 2: 8.0}
+# collisions, at an impact speed v (the velocity scale): the peak overlap of a contact lasting t_c is
+# ~ v t_c / pi; in a dense granular gas (phi = 0.55, e = 1) the energy stays within 1 % while the
+# largest overlap stays below ~1 % of d, and is lost fast above (-2 ... -80 %)
+ACCURATE_OVERLAP = 0.01
+# the impact normal is taken up to one substep h late: oblique (45 deg) impacts err by ~0.45 % of the
+# speed per (1 m/s x 1e-5 s) of v h
+OBLIQUE_ERROR_PER_VH = 0.45e-2 / 1e-5
+
+
+class ConfigAdvisory(UserWarning):
+    """A setting that runs but sits where the stability map measured a loss of accuracy."""
+
+
+def advisories(cfg: Config) -> list[str]:
+    """Warnings for a config that passes validation but sits where the stability map measured a loss
+    of accuracy (each names the setting, the measured effect and what to change). Runs nothing."""
+    out = []
+    if cfg.fluid.enabled and not cfg.is_cfd_dem and cfg.numerics.max_cfl > ACCURATE_CFL:
+        out.append(f"numerics.max_cfl = {cfg.numerics.max_cfl:g}: above {ACCURATE_CFL} the measured time error of an "
+                   "advected vortex exceeds 2 % over two flow-throughs at low viscous numbers (runs stay bounded "
+                   "to CFL 1.25; a run stops above 1)")
+    if cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem:
+        ratio = cfg.particles.diameter / cfg.spacing[0]
+        passes = cfg.ib.iterations
+        least = ACCURATE_D_OVER_DX[min(passes, 2)]
+        if ratio < least - 1e-9:
+            measured = ("-12 % at solid fraction 0.22, d/4" if passes == 1 else
+                        "+15 ... +28 % at solid fraction 0.06-0.22, d/4-5; +9 ... +13 % at d/6.5, with three passes")
+            out.append(f"particles.diameter = {cfg.particles.diameter:g} m is {ratio:.3g} grid spacings: below {least:g} "
+                       f"with ib.iterations = {passes} the measured drag of simple cubic arrays errs by more than "
+                       f"10 % ({measured}); refine domain.cells")
+    if cfg.has_particles and cfg.run.dt > 0:
+        U = cfg.velocity_scale() if cfg.fluid.enabled else 0.0
+        col = cfg.collisions
+        t_c = col.contact_substeps * cfg.run.dt / col.substeps
+        d = cfg.particles.diameter
+        if U > 0 and U * t_c / (math.pi * d) > ACCURATE_OVERLAP:
+            out.append(f"collisions.contact_substeps = {col.contact_substeps} with collisions.substeps = {col.substeps}: "
+                       f"contacts last {t_c:.3g} s, so an impact at the velocity scale {U:.3g} m/s overlaps by "
+                       f"~{100 * U * t_c / (math.pi * d):.2g} % of d; above {100 * ACCURATE_OVERLAP:g} % a dense granular "
+                       "gas loses energy that e = 1 should keep (measured -2 ... -80 %); raise collisions.substeps")
+        if U > 0 and OBLIQUE_ERROR_PER_VH * U * cfg.run.dt / col.substeps > 0.01:
+            out.append(f"collisions.substeps = {col.substeps}: substeps of {cfg.run.dt / col.substeps:.3g} s at the "
+                       f"velocity scale {U:.3g} m/s put oblique impacts ~{100 * OBLIQUE_ERROR_PER_VH * U * cfg.run.dt / col.substeps:.2g} % "
+                       "off the hard-sphere outcome (measured 0.45 % at 1 m/s and 1e-5 s); raise collisions.substeps")
+    return out
 
 
 def load_config(source) -> Config:

@@ -7,8 +7,13 @@ inner fluid):
 2. direct forcing at the markers of the spheres at ``x^n`` toward ``v^n + omega^n x r``, giving the IB
    force ``F_IB`` and torque ``T_IB`` (:mod:`fluidbed_jax.ib.forcing`); projection;
 3. the hydrodynamic force ``F_h = F_IB + rho_f V_p dv/dt`` and torque ``T_h = T_IB + (rho_f/rho_p) I_p
-   domega/dt`` (the inner-fluid terms, with the particle's acceleration of the previous step: explicit,
-   stable for ``rho_p/rho_f`` well above 1 — the beds here have ~830);
+   domega/dt`` (the inner-fluid terms, with the particle's acceleration of the previous step). The
+   forcing of step n accelerates the inner fluid from ``v^{n-1}`` to ``v^n``, so ``F_IB`` holds
+   ``-rho_f V_p (v^n - v^{n-1}) / dt``, which the lagged term cancels: unlike the form
+   ``(rho_p - rho_f) V_p dv/dt = ...`` of Uhlmann (2005), unstable below ``rho_p/rho_f ~ 1.2``, no
+   factor ``1 / (rho_p/rho_f - 1)`` amplifies errors. Measured bounded and accurate down to
+   ``rho_p/rho_f = 1.02`` (a settling sphere, benchmarks/stability.py) and against the liquid
+   experiments of ten Cate et al. (2002) at 1.16 (``fluidbed validate ten-cate``); the gas beds have ~830;
 4. Newton–Euler with collisions over the resolver's substeps (:mod:`fluidbed_jax.particles`), with the
    external force ``F_h - rho_f V_p g`` (the fluid's pressure excludes the hydrostatic part, so buoyancy
    is added here) plus gravity ``m_p g`` and the contact forces.

@@ -25,7 +25,7 @@ import numpy as np
 
 from . import io
 from .cfd_dem import CFDDEMState, porosities
-from .config import CFL_CEILING, Config, load_config
+from .config import CFL_CEILING, Config, ConfigAdvisory, advisories, load_config
 from .coupled import BedState
 from .driver import final
 from .fluid import operators as ops
@@ -421,6 +421,8 @@ def run(
     total = cfg.run.steps
     if start_step > total:
         raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {total}")
+    for msg in advisories(cfg):  # the input is valid; settings where the stability map lost accuracy
+        warnings.warn(msg, ConfigAdvisory, stacklevel=2)
     if restart is not None:
         io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
         io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)

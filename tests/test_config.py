@@ -73,7 +73,7 @@ BAD = [
     (_p(particles={"motion": "wobble"}), ["particles.motion", "'free'"]),
     (_p(particles={"init": "file"}), ["particles.positions_file"]),
     (_p(particles={"init": "file", "positions_file": "nowhere.npy"}), ["particles.positions_file", "not found"]),
-    (_p(particles={"density": 1.0}), ["particles.density", "1.2"]),
+    (_p(particles={"density": 1.0}), ["particles.density", ">= 1.02"]),
     (_p(particles={"count": 500}), ["particles.count", "solid fraction", "0.55"]),
     (_p(particles={"region": [0, 0, 0, 0.004, 0.003, 0.009]}), ["particles.region", "domain.size"]),
     (_p(particles={"expand": 0.5}), ["particles.expand", "[1, 4]"]),
@@ -195,6 +195,29 @@ def test_shipped_configs_load_and_plan(path, capsys):
     plan = json.loads(capsys.readouterr().out)
     assert plan["cfl"] <= cfg.numerics.max_cfl
     assert plan["steps"] == cfg.run.steps
+    assert plan["warnings"] == []  # the shipped configs sit inside the stability map's accurate region
+
+
+def test_advisories_name_the_setting_outside_the_accurate_region(tmp_path, capsys):
+    """Settings that pass validation but lie where the stability map measured a loss of accuracy
+    are warned about (plan and run), with the key and the measured effect; inside, nothing."""
+    from fluidbed_jax.config import advisories
+
+    one_pass = {"ib": {"iterations": 1}}
+    assert advisories(load_config(_p(**one_pass))) == []  # d/6, one pass: within 5 % down to d/5 (dilute)
+    (msg,) = advisories(load_config(_p()))  # d/6 with the default three passes: +9 ... +13 % at d/6.5
+    assert "particles.diameter" in msg and "ib.iterations = 3" in msg and "below 8" in msg
+    coarse = _p(**one_pass) | {"domain": {"size": [0.004, 0.004 * 14 / 18, 0.008], "cells": [18, 14, 36]}}  # d/4.5
+    (msg,) = advisories(load_config(coarse))
+    assert "4.5 grid spacings" in msg and "below 5" in msg
+    (msg,) = advisories(load_config(_p(**one_pass, collisions={"substeps": 5, "contact_substeps": 40})))
+    assert msg.startswith("collisions.contact_substeps = 40") and "~3.2 % of d" in msg  # 1.25 m/s x 8e-5 s / pi
+    (msg,) = advisories(load_config(_with("numerics", "max_cfl", 0.8)))
+    assert msg.startswith("numerics.max_cfl = 0.8") and "1.25" in msg
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(_toml(_with("numerics", "max_cfl", 0.8)))
+    assert main(["plan", str(cfg), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["warnings"] == [msg]
 
 
 def test_sieve_gap_sets_the_sieve_height():

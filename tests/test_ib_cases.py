@@ -14,9 +14,12 @@ from fluidbed_jax.cases.sphere import schiller_naumann
 
 
 @pytest.mark.slow
-def test_settling_sphere_terminal_velocity():
-    # 20 d tall: the sphere is terminal (Re changes by 2e-4 over its last 2 d; in a 12 d box by 3 %)
-    out = settling(d_over_dx=6, rho_ratio=4.0, ga=20.0, box=6.0, height=20.0)
+@pytest.mark.parametrize("rho_ratio", [4.0, 1.05])
+def test_settling_sphere_terminal_velocity(rho_ratio):
+    # 20 d tall: the sphere is terminal (Re changes by 2e-4 over its last 2 d; in a 12 d box by 3 %).
+    # At rho_p / rho_f = 1.05, below the ~1.2 where Uhlmann's explicit inner-fluid form goes unstable,
+    # the same band holds: the terminal velocity depends on Ga and the box alone.
+    out = settling(d_over_dx=6, rho_ratio=rho_ratio, ga=20.0, box=6.0, height=20.0)
     re_t = out["measured"]["re_terminal"]
     # drag factor implied by the measured terminal Re: C_D(measured) / C_D_SN(Re_t), with
     # Ga^2 = (3/4) C_D Re^2 at terminal velocity

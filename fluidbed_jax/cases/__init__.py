@@ -17,7 +17,7 @@ from .random_array import random_array
 from .sc_array import OPTIONS as _SC_OPTIONS
 from .sc_array import sc_array
 from .settling import OPTIONS as _SETTLING_OPTIONS
-from .settling import settling
+from .settling import TEN_CATE_OPTIONS, settling, ten_cate
 from .suspension import OPTIONS as _SUSPENSION_OPTIONS
 from .suspension import suspension
 from .sphere import OPTIONS as _SPHERE_OPTIONS
@@ -33,10 +33,11 @@ CASES = {
     "suspension": (suspension, _SUSPENSION_OPTIONS),
     "sphere": (sphere, _SPHERE_OPTIONS),
     "settling": (settling, _SETTLING_OPTIONS),
+    "ten-cate": (ten_cate, TEN_CATE_OPTIONS),
     "collision": (collision, _COLLISION_OPTIONS),
     "packed-bed": (packed_bed, PACKED_OPTIONS),
     "min-fluidization": (min_fluidization, MINFLUID_OPTIONS),
     "settling-cfddem": (settling_cfddem, SETTLING_OPTIONS),
 }
 
-__all__ = ["CASES", "collision", "min_fluidization", "packed_bed", "settling_cfddem", "duct", "random_array", "sc_array", "settling", "sphere", "suspension", "taylor_green"]
+__all__ = ["CASES", "collision", "min_fluidization", "packed_bed", "settling_cfddem", "duct", "random_array", "sc_array", "settling", "sphere", "suspension", "taylor_green", "ten_cate"]

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..coupled import BedParams, init_bed_state, make_bed_step
+from ..config import MIN_FREE_DENSITY_RATIO
 from ..driver import rollout
 from ..fluid.step import FluidParams, zero_state
 from ..grid import Grid
@@ -34,7 +35,7 @@ from .sc_array import check_ib_options
 
 OPTIONS = [
     ("d_over_dx", float, 8.0, "sphere diameter in grid spacings"),
-    ("rho_ratio", float, 4.0, "rho_p / rho_f (> 1.2 for the rigid-body inner-fluid estimate)"),
+    ("rho_ratio", float, 4.0, "rho_p / rho_f (>= 1.02, the lowest ratio measured stable)"),
     ("ga", float, 20.0, "Galileo number sqrt((rho_p/rho_f - 1) g d^3) / nu"),
     ("box", float, 6.0, "box width in diameters"),
     ("height", float, 14.0, "box height in diameters"),
@@ -56,16 +57,21 @@ def haberman_sayre(l):
     return (1 - 0.75857 * l**5) / (1 - 2.1050 * l + 2.0865 * l**3 - 1.7068 * l**5 + 0.72603 * l**6)
 
 
-def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel="roma3", retraction=0.3, mdf=2,
-             precision="float64"):
-    if not 1.2 <= rho_ratio <= 1e4:
-        raise ValueError(f"--rho-ratio {rho_ratio}: must be in [1.2, 1e4] (rigid-body inner-fluid estimate)")
-    if not 0.1 <= ga <= 200.0:
-        raise ValueError(f"--ga {ga}: must be in [0.1, 200] (steady vertical wake)")
-    if not 3.0 <= box <= 20.0 or not 8.0 <= height <= 60.0:
-        raise ValueError(f"--box {box} / --height {height}: need 3 <= box <= 20 and 8 <= height <= 60 diameters")
-    check_ib_options(d_over_dx, kernel, retraction, mdf)
-    require_precision(precision)
+def settling_history(d_over_dx, rho_ratio, ga, box, height, kernel="roma3", retraction=0.3, mdf=2,
+                     precision="float64", max_steps=None, stop_height=4.0, start_height=None):
+    """Integrate the settling sphere; no range checks beyond rho_ratio > 1 (the stability map runs it
+    outside the validated range).
+
+    Returns ``(w, z, info)``: the sphere's vertical velocity and centre height after each step (in units
+    of d, rho_f = g = 1), stopped at the first chunk whose last centre is below ``stop_height`` diameters,
+    at ``max_steps`` (default: four times the fall at a fifth of the Schiller–Naumann speed), or at the
+    first chunk with a non-finite value (``info["finite"]`` is then False). The sphere starts at rest
+    with its centre ``start_height`` diameters above the floor (default: 2 d below the lid). ``info``
+    also holds ``nu``,
+    ``dt``, ``ug``, ``re_sn``, ``cells``, ``H`` and ``compile_s``.
+    """
+    if not rho_ratio > 1.0:
+        raise ValueError(f"rho_ratio {rho_ratio}: must exceed 1 (a settling sphere)")
     dtype = jnp.dtype(precision)
     d, rho, grav = 1.0, 1.0, 1.0
     ug = math.sqrt((rho_ratio - 1.0) * grav * d)
@@ -78,7 +84,7 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
     u_est = re_sn * nu / d
     dt = min(0.2 * h / u_est, 0.2 * h * h / (3.0 * nu))
     ib = IBScene(1, MarkerLayout(auto_marker_count(0.5, h, retraction), retraction), kernel, mdf, "fixed")
-    x0 = [[box / 2, box / 2, H - 2.0]]
+    x0 = [[box / 2, box / 2, H - 2.0 if start_height is None else start_height]]
     ps = particle_scene(1, g.size, faces_from_bc(g.bc), 0.5, x0)
     st = init_bed_state(zero_state(g, dtype), init_state(ps, jnp.asarray(x0, dtype)))
     params = BedParams(
@@ -93,18 +99,41 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
     t0 = time.perf_counter()
     compiled = run.lower(st).compile()
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
     w_hist, z_hist = [], []
-    max_steps = int(4 * H / (0.2 * u_est) / dt) + chunk
+    if max_steps is None:
+        max_steps = int(4 * H / (0.2 * u_est) / dt) + chunk
+    finite = True
     while len(w_hist) < max_steps:
         st, (w, z) = compiled(st)
-        w_hist.extend(np.asarray(w).tolist())
-        z_hist.extend(np.asarray(z).tolist())
-        if z_hist[-1] < 4.0:
+        w, z = np.asarray(w), np.asarray(z)
+        w_hist.extend(w.tolist())
+        z_hist.extend(z.tolist())
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(z))):
+            finite = False
             break
-    wall = time.perf_counter() - t0
-    w_hist, z_hist = np.asarray(w_hist), np.asarray(z_hist)
-    if not np.all(np.isfinite(w_hist)):
+        if z_hist[-1] < stop_height:
+            break
+    info = {"nu": nu, "dt": dt, "ug": ug, "re_sn": re_sn, "cells": cells, "H": H, "compile_s": compile_s,
+            "finite": finite}
+    return np.asarray(w_hist), np.asarray(z_hist), info
+
+
+def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel="roma3", retraction=0.3, mdf=2,
+             precision="float64"):
+    if not MIN_FREE_DENSITY_RATIO <= rho_ratio <= 1e4:
+        raise ValueError(f"--rho-ratio {rho_ratio}: must be in [{MIN_FREE_DENSITY_RATIO}, 1e4] (the range measured stable)")
+    if not 0.1 <= ga <= 200.0:
+        raise ValueError(f"--ga {ga}: must be in [0.1, 200] (steady vertical wake)")
+    if not 3.0 <= box <= 20.0 or not 8.0 <= height <= 60.0:
+        raise ValueError(f"--box {box} / --height {height}: need 3 <= box <= 20 and 8 <= height <= 60 diameters")
+    check_ib_options(d_over_dx, kernel, retraction, mdf)
+    require_precision(precision)
+    d = 1.0
+    t0 = time.perf_counter()
+    w_hist, z_hist, info = settling_history(d_over_dx, rho_ratio, ga, box, height, kernel, retraction, mdf, precision)
+    nu, dt, ug, re_sn, cells, H, compile_s = (info[k] for k in ("nu", "dt", "ug", "re_sn", "cells", "H", "compile_s"))
+    wall = time.perf_counter() - t0 - compile_s
+    if not info["finite"]:
         raise RuntimeError("settling: non-finite sphere velocity")
     reached = z_hist < 4.0
     if not reached.any():
@@ -125,5 +154,67 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
         {"re_terminal_schiller_naumann_unbounded": re_sn, "confinement_factor_stokes": haberman_sayre(1.0 / box),
          "note": "walls slow the sphere: expect re_terminal below the unbounded value"},
         {"re_terminal_relative_unbounded": re_t / re_sn - 1.0},
+        wall,
+    )
+
+
+# ten Cate et al. (2002), Phys. Fluids 14, 4012: a sphere d = 15 mm, rho_p = 1120 kg/m^3, released at rest
+# with its centre 120 mm above the bottom of a 100 x 100 x 160 mm box of silicon oil; per experiment
+# (rho_f kg/m^3, mu Pa s, measured terminal velocity u_inf m/s).
+TEN_CATE = {
+    "E1": (970.0, 0.373, 0.038),
+    "E2": (965.0, 0.212, 0.060),
+    "E3": (962.0, 0.113, 0.091),
+    "E4": (960.0, 0.058, 0.128),
+}
+TEN_CATE_D, TEN_CATE_RHO_P, TEN_CATE_G = 0.015, 1120.0, 9.81
+TEN_CATE_BOX, TEN_CATE_HEIGHT, TEN_CATE_START = 0.100, 0.160, 0.120
+
+TEN_CATE_OPTIONS = [
+    ("experiment", str, "E4", "E1, E2, E3 or E4 (Re 1.5, 4.1, 11.6, 31.9)"),
+    ("d_over_dx", float, 8.0, "sphere diameter in grid spacings"),
+] + ib_options("float64", 2, None)
+
+
+def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", retraction=0.3, mdf=2, precision="float64"):
+    """A sphere settling in silicon oil at rho_p / rho_f = 1.15–1.17 (ten Cate et al. 2002).
+
+    The liquid case of the free-sphere coupling: the density ratio lies below 1.2, where Uhlmann's
+    (2005) explicit rigid-body estimate of the inner fluid is unstable; here the inner-fluid term
+    ``rho_f V_p dv/dt`` uses the previous step's acceleration and is cancelled by the inner fluid's share
+    of the IB force (:mod:`fluidbed_jax.coupled`). ``measured.u_max`` is the largest settling speed
+    (m/s), reached before the bottom wall slows the sphere; the reference is the measured terminal
+    velocity ``u_inf``. (Below a gap of d/2 to the floor the sphere lands; contact with the floor uses the
+    dry restitution, without lubrication, so the run stops there.) ``measured.z_at`` gives the centre height (mm) at 0.5 s intervals, for
+    comparison with the published trajectory (their Fig. 6).
+    """
+    if experiment not in TEN_CATE:
+        raise ValueError(f"--experiment {experiment!r}: must be one of {', '.join(TEN_CATE)}")
+    check_ib_options(d_over_dx, kernel, retraction, mdf)
+    require_precision(precision)
+    rho_f, mu, u_inf = TEN_CATE[experiment]
+    d = TEN_CATE_D
+    ratio = TEN_CATE_RHO_P / rho_f
+    u_unit = math.sqrt(TEN_CATE_G * d)  # velocity unit of the nondimensional case (d = g = 1)
+    ga = math.sqrt((ratio - 1.0) * TEN_CATE_G * d**3) / (mu / rho_f)
+    t0 = time.perf_counter()
+    w, z, info = settling_history(d_over_dx, ratio, ga, TEN_CATE_BOX / d, TEN_CATE_HEIGHT / d, kernel, retraction,
+                                  mdf, precision, stop_height=1.0, start_height=TEN_CATE_START / d)
+    wall = time.perf_counter() - t0 - info["compile_s"]
+    if not info["finite"]:
+        raise RuntimeError(f"ten-cate {experiment}: non-finite sphere velocity after {len(w)} steps")
+    speed = -w * u_unit
+    t = (np.arange(len(w)) + 1) * info["dt"] * d / u_unit
+    # the largest speed while the gap to the floor exceeds d/2 (below, the sphere decelerates and lands)
+    k = int(np.argmax(np.where(z > 1.0, speed, -np.inf)))
+    z_at = {f"{tt:.1f}": float(np.interp(tt, t, z) * d * 1e3) for tt in np.arange(0.5, t[-1], 0.5)}
+    return result(
+        "ten-cate",
+        {"experiment": experiment, "d_over_dx": d_over_dx, "rho_ratio": ratio, "ga": ga, "cells": list(info["cells"]),
+         "kernel": kernel, "retraction": retraction, "mdf": mdf, "precision": precision,
+         "dt": info["dt"] * d / u_unit, "steps": len(w), "compile_s": info["compile_s"]},
+        {"u_max": float(speed[k]), "t_u_max": float(t[k]), "re_max": float(speed[k] * d * rho_f / mu), "z_at": z_at},
+        {"u_inf": u_inf, "re": u_inf * d * rho_f / mu, "source": "ten Cate et al. (2002), Phys. Fluids 14, 4012"},
+        {"u_max_relative": float(speed[k] / u_inf - 1.0)},
         wall,
     )
