@@ -437,7 +437,7 @@ def _figure(by):
                    color="tab:green" if r["bounded"] else "tab:red", ms=8)
     ax[2].axhline(1.5, color="k", lw=0.8, ls="--")
     ax[2].set(xscale="log", yscale="log", xlabel="rho_p / rho_f", ylabel="max |w| / U_SN (capped at 10)",
-              title="free sphere, rigid-body inner fluid")
+              title="free sphere settling (lagged inner-fluid term)")
     for sigma, mk in zip(GAS_SIGMA, "os"):
         rs = by.get("gas", [])
         rs = [r for r in rs if r["sigma"] == sigma]

@@ -27,3 +27,17 @@ def test_settling_sphere_terminal_velocity(rho_ratio):
     factor = cd_meas / schiller_naumann(re_t)
     assert 1.0 < factor < out["reference"]["confinement_factor_stokes"] * 1.05, (factor, re_t)
     assert abs(out["measured"]["re_change_last_2d"]) < 0.005  # terminal before the floor is felt
+
+
+@pytest.mark.slow
+def test_ten_cate_settling_in_liquid_converges_toward_the_experiment():
+    """A sphere settling in silicon oil at rho_p / rho_f = 1.17 (ten Cate et al. 2002, E4, Re 32): the
+    free-sphere coupling stays stable below the ~1.2 of the explicit rigid-body form, its peak speed is
+    below the measured terminal speed by the IB's drag excess (d/6: -9.3 %, d/8: -7.4 %, d/12: -6.2 %,
+    benchmarks/RESULTS.md), within the 10 % band at d/8, and closer at the finer grid."""
+    from fluidbed_jax.cases.settling import ten_cate
+
+    e6 = ten_cate("E4", d_over_dx=6.0)["error"]["u_max_relative"]
+    e8 = ten_cate("E4", d_over_dx=8.0)["error"]["u_max_relative"]
+    assert -0.10 < e8 < 0.0, e8
+    assert abs(e8) < abs(e6) < 0.12, (e6, e8)
