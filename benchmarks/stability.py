@@ -10,11 +10,12 @@ reference stays inside the stated band.
 
 fluid: a Taylor–Green vortex carried by a uniform stream, u = W + A sin(x - W t) cos y e^{-2 nu t},
     v = -A cos(x - W t) sin y e^{-2 nu t} (an exact Navier–Stokes solution on the 2 pi periodic cube;
-    16^3 cells, A = 1, W = 2, over two flow-throughs T = 4 pi / W; white noise of 1e-3 A on every
-    velocity component seeds the short waves an unstable step amplifies first). Swept: the advective CFL number as
-    the config computes it (dt U sum 1/h, U = max|u| = W + A) and the viscous number nu dt sum 1/h^2,
-    for explicit and Crank–Nicolson viscous terms. Bounded: finite and max|u - W| <= 1.1 A throughout
-    (the vortex only decays). Accurate: the time error at T, 16/15 |u(dt) - u(dt/4)| (second order),
+    16^3 cells, A = 1, W = 2, over whole chunks of 16 steps covering two flow-throughs 4 pi / W; white
+    noise of 1e-3 A on every velocity component seeds the short waves an unstable step amplifies
+    first). Swept: the run-time CFL number dt sum_a max|u_a| / h_a at t = 0 (the one that stops a run
+    above 1) and the viscous number nu dt sum 1/h^2, for explicit and Crank–Nicolson viscous terms.
+    Bounded: finite and max|u - W| <= 1.1 A throughout (the vortex only decays). Accurate: the time
+    error at the end, 16/15 |u(dt) - u(dt/4)| (second order),
     below 2 % of the initial vortex. (The error against the exact solution is reported too; on 16
     cells it is dominated by the phase lag of central differences, which the AB2 time error partly
     cancels, so it is no measure of the time step.)
@@ -22,7 +23,7 @@ ib: Stokes flow through simple cubic arrays (one sphere in a periodic cube) agai
     (1982), d/h 4 ... 12, solid fraction 0.064 ... 0.50, one and three forcing passes (roma3,
     retraction 0.3 h). Band: +-10 % (the stated accuracy of the Beetstra closure the paper tests).
 density: one free sphere settling from rest in a closed box (d/6, 4 x 4 x 12 d, Ga = 20) with the
-    rigid-body estimate of the inner fluid (Uhlmann 2005), rho_p / rho_f 1.02 ... 1000. Bounded: finite
+    coupling's lagged inner-fluid term (fluidbed_jax.coupled), rho_p / rho_f 1.02 ... 1000. Bounded: finite
     and |w| <= 1.5 U_SN (the unbounded Schiller–Naumann terminal velocity; the walls only slow it).
     Accurate (where the sphere is terminal 4 d above the floor, its speed steady to 1 % over the last
     1 d of fall; heavier spheres are still accelerating there): the terminal Re within 5 % of the value
@@ -91,25 +92,24 @@ _TG_NORM2 = _tg_norm2()
 
 def _fluid_run(viscous, cfl, vn, refine=1):
     from fluidbed_jax.cases.taylor_green import taylor_green_config
-    from fluidbed_jax.fluid.step import FluidState
+    from fluidbed_jax.fluid.step import FluidState, zero_state
     from fluidbed_jax.scene import params_from_config, scene_from_config
     from fluidbed_jax.simulate import compiled_chunk
 
     h = 2 * math.pi / TG_N
-    dt = cfl * h / (TG_W + 2 * TG_A) / refine  # the run-time CFL dt sum_a max|u_a| / h at t = 0
-    nu = vn * h * h / (3 * dt * refine)
-    T = 4 * math.pi / TG_W
+    dt0 = cfl * h / (TG_W + 2 * TG_A)  # the run-time CFL dt sum_a max|u_a| / h at t = 0
+    nu = vn * h * h / (3 * dt0)
+    # whole chunks of the swept dt covering two flow-throughs (dt stays as swept, so the CFL and viscous
+    # numbers are exactly the stated ones); refine > 1 runs dt0 / refine to the same end time
     chunk = 16
-    steps = chunk * math.ceil(T / dt / chunk)
-    dt = T / steps
+    steps = chunk * math.ceil(4 * math.pi / TG_W / dt0 / chunk) * refine
+    dt = dt0 / refine
     # a config inside the limits builds the scene; the swept dt and viscosity are array leaves
-    cfg = taylor_green_config(TG_N, 0, T, 1e-3, "float64", viscous)
+    cfg = taylor_green_config(TG_N, 0, steps * dt, 1e-3, "float64", viscous)
     scene = scene_from_config(cfg)
     params = params_from_config(cfg, scene)
     params = dataclasses.replace(params, dt=jnp.asarray(dt), viscosity=jnp.asarray(nu))
     g = scene.grid
-    from fluidbed_jax.fluid.step import zero_state
-
     z = zero_state(g, jnp.float64)
     # grid-scale noise (1e-3 A) seeds the short waves that an unstable step amplifies first
     rng = np.random.default_rng(0)
@@ -338,7 +338,7 @@ def _mark(r):
     return {True: "✓", False: "b", None: "b (accuracy not assessed)"}[r["accurate"]]
 
 
-def _grid_table(rows, xs, ys, cell, xname, yname):
+def _grid_table(xs, ys, cell, xname, yname):
     out = [f"| {yname} \\ {xname} | " + " | ".join(f"{x:g}" for x in xs) + " |", "|---" * (len(xs) + 1) + "|"]
     for y in ys:
         out.append(f"| {y:g} | " + " | ".join(cell(x, y) for x in xs) + " |")
@@ -358,14 +358,14 @@ def report(rows):
                 return ""
             return _mark(r) + ("" if r["time_error"] is None else f" {100 * r['time_error']:.2g}")
         lines += [f"\nfluid, {viscous} (✓ accurate, b bounded only, ✗ unbounded; time error in %):\n",
-                  _grid_table(rows, FLUID_CFL, vns, cell, "CFL", "viscous number")]
+                  _grid_table(FLUID_CFL, vns, cell, "CFL", "viscous number")]
     ib = {(r["mdf"], r["phi"], r["d_over_dx"]): r for r in by.get("ib", [])}
     for mdf in IB_MDF:
         def cell(dh, phi, mdf=mdf):
             r = ib.get((mdf, phi, dh))
             return "" if r is None else f"{_mark(r)} {100 * r['error']:+.1f}"
         lines += [f"\nib, sc arrays, {mdf} forcing pass(es), K / K_ZH - 1 in %:\n",
-                  _grid_table(rows, IB_DH, IB_PHI, cell, "d/h", "phi")]
+                  _grid_table(IB_DH, IB_PHI, cell, "d/h", "phi")]
     ref = rows.get(("density_ref",))
     lines += [f"\ndensity (reference Re_t = {ref['re_terminal']:.4f} at rho_p/rho_f = 4, 20 d box):\n" if ref else "",
               "| rho_p/rho_f | steps | bounded | max|w|/U_SN | Re at 4 d | Re / Re_ref - 1 |", "|---|---|---|---|---|---|"]
@@ -399,7 +399,7 @@ def report(rows):
                 return ""
             return f"{_mark(r)} {100 * r['energy_change_late_mean']:+.2f} / {100 * r['max_overlap_over_d']:.2g}"
         lines += [f"\ndense gas phi = 0.55, {sigma:g} m/s: energy change (late mean, %) / max overlap (% of d):\n",
-                  _grid_table(rows, COL_CONTACT, COL_SUBSTEPS, cell, "contact substeps", "substeps")]
+                  _grid_table(COL_CONTACT, COL_SUBSTEPS, cell, "contact substeps", "substeps")]
     print("\n".join(lines))
     _figure(by)
 
@@ -455,15 +455,8 @@ def _figure(by):
 
 # ------------------------------------------------------------------------------------------- driver
 
-class _Parts(dict):
-    """Row kinds written by each part (the collisions part writes two)."""
-
-    def __missing__(self, parts):
-        kinds = {"collisions": {"collision", "gas"}, "density": {"density", "density_ref"}}
-        return {k for p in parts for k in kinds.get(p, {p})}
-
-
-_ROW_PARTS = _Parts()
+# the row kinds each part writes (where they differ from the part's name)
+ROW_KINDS = {"collisions": {"collision", "gas"}, "density": {"density", "density_ref"}}
 PARTS = {"fluid": part_fluid, "ib": part_ib, "density": part_density, "collisions": part_collisions}
 
 
@@ -504,7 +497,8 @@ def main(argv=None):
         return 0
     rows = load_rows()
     if not a.resume:  # redo the chosen parts, keep the others' rows
-        rows = {k: r for k, r in rows.items() if r["part"] not in _ROW_PARTS[tuple(a.part)] }
+        redo = {kind for p in a.part for kind in ROW_KINDS.get(p, {p})}
+        rows = {k: r for k, r in rows.items() if r["part"] not in redo}
         OUT.parent.mkdir(exist_ok=True)
         OUT.write_text("".join(json.dumps(r) + "\n" for r in rows.values()))
 

@@ -624,8 +624,8 @@ def advisories(cfg: Config) -> list[str]:
     out = []
     if cfg.fluid.enabled and not cfg.is_cfd_dem and cfg.numerics.max_cfl > ACCURATE_CFL:
         out.append(f"numerics.max_cfl = {cfg.numerics.max_cfl:g}: above {ACCURATE_CFL} the measured time error of an "
-                   "advected vortex exceeds 2 % over two flow-throughs at low viscous numbers (runs stay bounded "
-                   "to CFL 1.25; a run stops above 1)")
+                   "advected vortex exceeds 2 % over two flow-throughs at low viscous numbers (measured bounded to "
+                   "CFL 1 and unbounded at 1.25 there; a run stops above 1)")
     if cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem:
         ratio = cfg.particles.diameter / cfg.spacing[0]
         passes = cfg.ib.iterations
@@ -636,20 +636,21 @@ def advisories(cfg: Config) -> list[str]:
             out.append(f"particles.diameter = {cfg.particles.diameter:g} m is {ratio:.3g} grid spacings: below {least:g} "
                        f"with ib.iterations = {passes} the measured drag of simple cubic arrays errs by more than "
                        f"10 % ({measured}); refine domain.cells")
-    if cfg.has_particles and cfg.run.dt > 0:
-        U = cfg.velocity_scale() if cfg.fluid.enabled else 0.0
-        col = cfg.collisions
-        t_c = col.contact_substeps * cfg.run.dt / col.substeps
-        d = cfg.particles.diameter
-        if U > 0 and U * t_c / (math.pi * d) > ACCURATE_OVERLAP:
+    U = cfg.velocity_scale() if cfg.has_particles and cfg.fluid.enabled else 0.0
+    if U > 0:  # collisions, at impacts of the velocity scale
+        col, d = cfg.collisions, cfg.particles.diameter
+        h = cfg.run.dt / col.substeps
+        overlap = U * col.contact_substeps * h / (math.pi * d)
+        oblique = OBLIQUE_ERROR_PER_VH * U * h
+        if overlap > ACCURATE_OVERLAP:
             out.append(f"collisions.contact_substeps = {col.contact_substeps} with collisions.substeps = {col.substeps}: "
-                       f"contacts last {t_c:.3g} s, so an impact at the velocity scale {U:.3g} m/s overlaps by "
-                       f"~{100 * U * t_c / (math.pi * d):.2g} % of d; above {100 * ACCURATE_OVERLAP:g} % a dense granular "
+                       f"contacts last {col.contact_substeps * h:.3g} s, so an impact at the velocity scale {U:.3g} m/s "
+                       f"overlaps by ~{100 * overlap:.2g} % of d; above {100 * ACCURATE_OVERLAP:g} % a dense granular "
                        "gas loses energy that e = 1 should keep (measured -2 ... -80 %); raise collisions.substeps")
-        if U > 0 and OBLIQUE_ERROR_PER_VH * U * cfg.run.dt / col.substeps > 0.01:
-            out.append(f"collisions.substeps = {col.substeps}: substeps of {cfg.run.dt / col.substeps:.3g} s at the "
-                       f"velocity scale {U:.3g} m/s put oblique impacts ~{100 * OBLIQUE_ERROR_PER_VH * U * cfg.run.dt / col.substeps:.2g} % "
-                       "off the hard-sphere outcome (measured 0.45 % at 1 m/s and 1e-5 s); raise collisions.substeps")
+        if oblique > 0.01:
+            out.append(f"collisions.substeps = {col.substeps}: substeps of {h:.3g} s at the velocity scale {U:.3g} m/s "
+                       f"put oblique impacts ~{100 * oblique:.2g} % off the hard-sphere outcome (measured 0.45 % at "
+                       "1 m/s and 1e-5 s); raise collisions.substeps")
     return out
 
 

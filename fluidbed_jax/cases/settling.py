@@ -67,8 +67,7 @@ def settling_history(d_over_dx, rho_ratio, ga, box, height, kernel="roma3", retr
     at ``max_steps`` (default: four times the fall at a fifth of the Schiller–Naumann speed), or at the
     first chunk with a non-finite value (``info["finite"]`` is then False). The sphere starts at rest
     with its centre ``start_height`` diameters above the floor (default: 2 d below the lid). ``info``
-    also holds ``nu``,
-    ``dt``, ``ug``, ``re_sn``, ``cells``, ``H`` and ``compile_s``.
+    also holds ``nu``, ``dt``, ``ug``, ``re_sn``, ``cells``, ``H`` and ``compile_s``.
     """
     if not rho_ratio > 1.0:
         raise ValueError(f"rho_ratio {rho_ratio}: must exceed 1 (a settling sphere)")
@@ -184,9 +183,9 @@ def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", retraction=0.3, mdf
     ``rho_f V_p dv/dt`` uses the previous step's acceleration and is cancelled by the inner fluid's share
     of the IB force (:mod:`fluidbed_jax.coupled`). ``measured.u_max`` is the largest settling speed
     (m/s), reached before the bottom wall slows the sphere; the reference is the measured terminal
-    velocity ``u_inf``. (Below a gap of d/2 to the floor the sphere lands; contact with the floor uses the
-    dry restitution, without lubrication, so the run stops there.) ``measured.z_at`` gives the centre height (mm) at 0.5 s intervals, for
-    comparison with the published trajectory (their Fig. 6).
+    velocity ``u_inf``. (Below a gap of d/2 to the floor the sphere lands; contact with the floor uses
+    the dry restitution, without lubrication, so the run stops there.) ``measured.z_at`` gives the
+    centre height (mm) at 0.5 s intervals, for comparison with the published trajectories.
     """
     if experiment not in TEN_CATE:
         raise ValueError(f"--experiment {experiment!r}: must be one of {', '.join(TEN_CATE)}")
