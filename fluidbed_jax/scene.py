@@ -376,6 +376,7 @@ class GranularState(eqx.Module):
 class GranularParams(eqx.Module):
     particles: ParticleParams
     dt: jnp.ndarray = eqx.field(converter=jnp.asarray)
+    time_origin: jnp.ndarray = eqx.field(converter=jnp.asarray, default=0.0)  # s, as FluidParams.time_origin
 
 
 def _granular_step(scene: Scene):
@@ -385,7 +386,8 @@ def _granular_step(scene: Scene):
         z = jnp.zeros_like(state.particles.pos)
         new = advance(state.particles, params.particles, z, z, params.dt)
         step = state.step + 1
-        return GranularState(particles=new, time=step.astype(state.time.dtype) * params.dt, step=step)
+        dtype = state.time.dtype
+        return GranularState(particles=new, time=params.time_origin.astype(dtype) + step.astype(dtype) * params.dt, step=step)
 
     return granular
 
@@ -432,7 +434,19 @@ def fluid_params_from_config(cfg: Config, dtype) -> FluidParams:
         inflow_velocity=jnp.asarray(cfg.boundary.inflow_velocity, dtype),
         inflow_ramp_time=jnp.asarray(cfg.boundary.inflow_ramp_time, dtype),
         mean_velocity=jnp.asarray(cfg.fluid.mean_velocity, dtype),
+        time_origin=jnp.asarray(0.0, dtype),
     )
+
+
+def with_time_origin(params, origin: float):
+    """``params`` whose clock reads ``origin + step * dt`` (``time_origin`` of the fluid's or the
+    granular model's parameters): a run continued with another ``run.dt`` goes on from its
+    checkpoint's time. The CFD-DEM gas clock is a running sum and needs no origin."""
+    def _set(p):
+        return eqx.tree_at(lambda q: q.time_origin, p, jnp.asarray(origin, jnp.result_type(p.dt)))
+    if isinstance(params, (FluidParams, GranularParams)):
+        return _set(params)
+    return eqx.tree_at(lambda q: q.fluid, params, _set(params.fluid))
 
 
 def particle_params_from_config(cfg: Config, dtype) -> ParticleParams:
@@ -594,7 +608,8 @@ MODELS: dict[str, Model] = {
         Model(
             "granular", GranularState,
             _granular_step,
-            lambda cfg, sc: GranularParams(particles=particle_params_from_config(cfg, sc.dtype), dt=jnp.asarray(cfg.run.dt, sc.dtype)),
+            lambda cfg, sc: GranularParams(particles=particle_params_from_config(cfg, sc.dtype), dt=jnp.asarray(cfg.run.dt, sc.dtype),
+                                           time_origin=jnp.asarray(0.0, sc.dtype)),
             _init_granular,
             lambda st: None, lambda st: _sphere_triple(st.particles), "particles_pos", ("particles", "contacts"),
         ),

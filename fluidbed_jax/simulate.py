@@ -51,6 +51,7 @@ from .scene import (
     particles_of,
     scene_from_config,
     spheres_above_sieve,
+    with_time_origin,
 )
 from .sharding import place
 
@@ -287,11 +288,28 @@ def state_from_arrays(arrays: dict, template, added: tuple = ()):
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
-# keys a restart may change: the run's length and output, and a particle sieve below the outflow
-# (it adds walls for the spheres with empty contact histories, _add_sieve_walls) or its height
-# (spheres above it are refused)
+# keys a restart may change: the run's length and output, its time step (the clock goes on from the
+# checkpoint's time: _clock_origin), and a particle sieve below the outflow (it adds walls for the
+# spheres with empty contact histories, _add_sieve_walls) or its height (spheres above it are refused)
 _RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("run", "devices"), ("run", "shard_axis"),
-                      ("particles", "top_sieve"), ("particles", "sieve_gap")}
+                      ("run", "dt"), ("particles", "top_sieve"), ("particles", "sieve_gap")}
+
+
+def _clock_origin(cfg: Config, stored: dict, attrs: dict, state) -> tuple[float, float | None]:
+    """``(time_origin, old_dt)`` for a restart: the clock reads ``time_origin + step * dt``.
+
+    The checkpoint records the ``dt`` and origin it was written with (``clock`` attribute; files
+    without it ran at their config's ``dt`` from origin 0). With the same ``run.dt`` the recorded
+    origin is kept, so that a restart of a restart is bitwise the uninterrupted run; with another
+    ``run.dt`` the origin becomes ``t - step * dt`` at the checkpoint (``old_dt`` is then the previous
+    step, else ``None``)."""
+    rec = json.loads(attrs.get("clock", "") or "{}")
+    dt_ck = float(rec.get("dt", stored.get("run", {}).get("dt", cfg.run.dt)))
+    origin = float(rec.get("time_origin", 0.0))
+    if cfg.run.dt == dt_ck:
+        return origin, None
+    t, s = (np.asarray(x) for x in clock(state))
+    return float(t) - int(s) * cfg.run.dt, dt_ck
 
 
 def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
@@ -396,10 +414,12 @@ def run(
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)
         scene, state = _restart_state(cfg, arrays, attrs)
+        origin, old_dt = _clock_origin(cfg, stored, attrs, state)
         path = Path(out) if out is not None else Path(restart)
         if path.resolve() != Path(restart).resolve():
             io.copy_run_file(restart, path)
     else:
+        origin, old_dt = 0.0, None
         scene = scene_from_config(cfg)
         path = Path(out) if out is not None else default_output(cfg)
         if path.exists() and not overwrite:
@@ -409,6 +429,8 @@ def run(
     grid = scene.grid
     if params is None:
         params = params_from_config(cfg, scene)
+    if origin != 0.0:
+        params = with_time_origin(params, origin)
     if restart is None:
         if overwrite and path.exists():
             path.unlink()
@@ -423,6 +445,13 @@ def run(
         raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {total}")
     for msg in advisories(cfg):  # the input is valid; settings where the stability map lost accuracy
         warnings.warn(msg, ConfigAdvisory, stacklevel=2)
+    if old_dt is not None:
+        warnings.warn(
+            f"run.dt changes from {old_dt:g} s to {cfg.run.dt:g} s at step {start_step} (t = {float(clock(state)[0]):.6g} s): "
+            "the clock goes on from the checkpoint's time. The first step extrapolates the old step's gas tendency "
+            "as if the step had not changed (first order for that one step), and the contact duration "
+            "(collisions.contact_substeps * dt / substeps) and stiffness follow the new step, for contacts in progress too",
+            RuntimeWarning, stacklevel=2)
     if restart is not None:
         io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
         io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)
@@ -436,7 +465,8 @@ def run(
             fl = fluid_of(state)
             io.append_snapshot(path, t, s, None if fl is None else fl.vel, None if fl is None else fl.p,
                                particles=_particle_snapshot(state))
-        io.write_checkpoint(path, state_arrays(state), attrs={"particle_scene": _scene_attrs(scene)})
+        io.write_checkpoint(path, state_arrays(state), attrs={"particle_scene": _scene_attrs(scene),
+                                                              "clock": json.dumps({"dt": cfg.run.dt, "time_origin": origin})})
         return d
 
     diags = {k: float(v) for k, v in diag_fn(state, params).items()}
@@ -513,7 +543,7 @@ def run(
                 raise SimulationError(
                     f"CFL number {d['cfl']:.3g} > {CFL_CEILING} at step {int(clock(new)[1])} (max |u| = "
                     f"{d['max_velocity']:.3g} m/s; first above {CFL_CEILING} at step {first}: CFL {cfl1:.3g}, max |u| = "
-                    f"{umax1:.3g} m/s){also}: the time step is unstable for this flow; reduce run.dt. "
+                    f"{umax1:.3g} m/s){also}: the time step is unstable for this flow; reduce run.dt (it may change with --restart). "
                     f"The run file keeps everything up to step {step_now}"
                 )
             if d.get("max_overlap", 0.0) > OVERLAP_CEILING:
@@ -619,16 +649,22 @@ def _restart_state(cfg: Config, arrays: dict, attrs: dict):
     return scene, state_from_arrays(arrays, _template(cfg, scene, arrays), added)
 
 
-def checkpoint_state(path, changes: dict | None = None) -> tuple[Config, Scene, object]:
+def checkpoint_state(path, changes: dict | None = None, with_params: bool = False):
     """``(config, scene, state)`` of a run file's checkpoint: the state a ``--restart`` continues
     from, e.g. a fluidized start for short-horizon gradients. ``changes``: dotted config keys to
-    override (e.g. ``{"run.precision": "float64"}``: the state is cast to the new precision)."""
+    override (e.g. ``{"run.precision": "float64"}``: the state is cast to the new precision).
+    ``with_params``: also return the parameters a restart would step with (``params_from_config``
+    with the clock's origin, which is nonzero once ``run.dt`` changed during the run), as a fourth item."""
     arrays, stored, attrs = io.read_checkpoint(path, with_attrs=True)
     cfg = load_config(stored)
     if changes:
         cfg = cfg.replace(changes)
     scene, state = _restart_state(cfg, arrays, attrs)
-    return cfg, scene, state
+    if not with_params:
+        return cfg, scene, state
+    origin, _ = _clock_origin(cfg, stored, attrs, state)
+    params = params_from_config(cfg, scene)
+    return cfg, scene, state, (with_time_origin(params, origin) if origin != 0.0 else params)
 
 
 def _template(cfg: Config, scene: Scene, arrays: dict):

@@ -62,6 +62,37 @@ def test_restart_refuses_changed_physics(tmp_path, cfg):
         fb.run(cfg.replace({"fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5")
 
 
+def test_restart_may_change_the_time_step(tmp_path, cfg):
+    """A run continued with a smaller ``run.dt`` goes on from its checkpoint's time. The inflow
+    ramps up linearly over 6e-3 s, and the face velocity is set to the ramp at each step's time:
+    the inflow flux at every record equals A U0 t / T (the exact ramp at the clock's time), so a
+    clock that restarted from step * dt_new would read 0.5x too early. A second restart at the new
+    step keeps the origin: it equals the single continuation bitwise."""
+    ramp = cfg.replace({"boundary.inflow_ramp_time": 6e-3, "run.steps": 20})
+    area = 0.004 * 0.003
+    fb.run(ramp, tmp_path / "a.h5")
+    fb.run(ramp, tmp_path / "b.h5")
+    finer = ramp.replace({"run.dt": 5e-5, "run.steps": 60})
+    with pytest.warns(RuntimeWarning, match="run.dt changes from 0.0001 s to 5e-05 s at step 20"):
+        fb.run(finer, restart=tmp_path / "a.h5")
+    with pytest.warns(RuntimeWarning, match="run.dt changes"):
+        fb.run(finer.replace({"run.steps": 40}), restart=tmp_path / "b.h5")
+    fb.run(finer, restart=tmp_path / "b.h5")  # the same dt again: no change, the recorded origin
+    with fb.open_run(tmp_path / "a.h5") as ds:
+        np.testing.assert_array_equal(ds["diag_step"], [0, 10, 20, 30, 40, 50, 60])
+        t = np.asarray(ds["diag_time"])
+        np.testing.assert_allclose(t, [0, 1e-3, 2e-3, 2.5e-3, 3e-3, 3.5e-3, 4e-3], rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(ds["inflow_flux"], area * 0.5 * t / 6e-3, rtol=1e-10, atol=1e-20)
+        assert fb.run_config(ds)["run"]["dt"] == 5e-5
+    a, _ = read_checkpoint(tmp_path / "a.h5")
+    b, _ = read_checkpoint(tmp_path / "b.h5")
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    _, _, state, params = simulate.checkpoint_state(tmp_path / "a.h5", with_params=True)
+    after = simulate.advance(simulate.scene_from_config(finer), state, params, 10, chunk=10)
+    assert float(simulate.clock(after)[0]) == pytest.approx(4.5e-3, rel=1e-12)
+
+
 def test_existing_output_is_never_overwritten(tmp_path, cfg, capsys):
     out = tmp_path / "x.h5"
     out.write_bytes(b"precious")

@@ -53,6 +53,9 @@ class FluidParams(eqx.Module):
     mean_velocity: jnp.ndarray = eqx.field(converter=jnp.asarray, default=(0.0, 0.0, 0.0))
     # s: the inflow velocity ramps linearly from 0 to inflow_velocity over this time (0: impulsive start)
     inflow_ramp_time: jnp.ndarray = eqx.field(converter=jnp.asarray, default=0.0)
+    # s: the clock reads time_origin + step * dt; nonzero only for a run continued with another run.dt
+    # (the driver sets it so that the clock goes on from the checkpoint's time)
+    time_origin: jnp.ndarray = eqx.field(converter=jnp.asarray, default=0.0)
 
     def inflow_at(self, t):
         """Inflow velocity at time ``t`` (the linear start-up ramp, if any)."""
@@ -126,7 +129,7 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         a1 = jnp.where(first, 1.0, 1.5).astype(dtype)
         a0 = jnp.where(first, 0.0, -0.5).astype(dtype)
         nu = params.viscosity / params.density
-        u_in = params.inflow_at((state.step + 1).astype(dtype) * dt)
+        u_in = params.inflow_at(params.time_origin.astype(dtype) + (state.step + 1).astype(dtype) * dt)
         def explicit_rhs(h1, h0, grad_p):  # AB2 of the explicit terms minus the old pressure gradient
             return a1 * h1 + a0 * h0 - grad_p / params.density
 
@@ -158,9 +161,10 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
             for a in mean_flow_axes:
                 vel[a] = vel[a] + (params.mean_velocity[a].astype(dtype) - jnp.mean(vel[a]))
             vel = tuple(vel)
-        # time = step * dt (not a running sum, which drifts by ~1e-5 over 1e4 float32 steps).
+        # time = origin + step * dt (not a running sum, which drifts by ~1e-5 over 1e4 float32 steps).
         step_next = state.step + 1
-        return FluidState(vel=vel, p=state.p + phi, tendency=H, time=step_next.astype(dtype) * params.dt, step=step_next)
+        time = params.time_origin.astype(dtype) + step_next.astype(dtype) * params.dt
+        return FluidState(vel=vel, p=state.p + phi, tendency=H, time=time, step=step_next)
 
     return predict, correct
 
