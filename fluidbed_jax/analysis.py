@@ -150,13 +150,18 @@ def dominant_period(t, x):
     peak bin and its two neighbours (for a pure tone the bias is below ~2 % of one bin, ``1/T``).
     It needs at least ~3 periods in the series (the window and the detrending take out the lowest
     bins): a peak below 2.5 periods per window returns ``nan``, as do fewer than 8 samples and a
-    constant series. ``rms`` is the standard deviation of the detrended series.
+    constant series. ``rms`` is the standard deviation of the detrended series. A series whose
+    sampling interval changes (a run continued with another ``run.dt``) is first interpolated
+    linearly onto uniform times with as many samples.
     """
     t, x = np.asarray(t, float), np.asarray(x, float)
     n = len(t)
     if n < 8:
         return math.nan, float(np.std(x)) if n else math.nan
     dt = (t[-1] - t[0]) / (n - 1)
+    if np.ptp(np.diff(t)) > 1e-6 * dt:
+        t_u = t[0] + dt * np.arange(n)
+        x, t = np.interp(t_u, t, x), t_u
     r = x - np.polyval(np.polyfit(t, x, 1), t)
     rms = float(np.std(r))
     if rms == 0.0:

@@ -193,6 +193,11 @@ def test_dominant_period_of_a_noisy_tone(f):
     # two crossings by different amounts (+2.9 % here), hence 4 %
     cp, n = crossing_period(t, np.sin(2 * np.pi * 3.0 * t + 5.34))
     assert n == 1 and cp == pytest.approx(1 / 3.0, rel=0.04)
+    # sampled every 5 ms, then every 3 ms from 0.25 s on (a run continued with a smaller run.dt):
+    # interpolated onto uniform times, the same tone to the same 3 % (read as uniform: 13-24 % off)
+    tv = np.concatenate([np.arange(51) * 5e-3, 0.25 + np.arange(1, 84) * 3e-3])
+    xv = 20e-3 + 1e-3 * tv + np.sin(2 * np.pi * f * tv + 0.4) + 0.2 * rng.standard_normal(tv.size)
+    assert dominant_period(tv, xv)[0] == pytest.approx(1.0 / f, rel=0.03)
 
 
 def test_xdmf_sidecar_points_at_real_datasets(tiny_run):
