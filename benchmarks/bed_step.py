@@ -38,6 +38,61 @@ def _scan(step, n):
     return jax.jit(lambda s, p: jax.lax.scan(lambda s, _: (step(s, p), None), s, None, length=n)[0])
 
 
+def time_parts(cfg, scene, state, steps: int = 100, repeats: int = 3, reference: bool = True) -> dict:
+    """Median ms per step of the variants above (``reference=False``: without ``bed_fused_values``),
+    compile times apart, and the IB share ``1 - (fluid + particles) / bed``."""
+    params = params_from_config(cfg, scene)
+    n = steps
+    zero = jnp.zeros_like(state.particles.pos)
+    advance = make_advance(scene.particles)
+    fluid_step = make_fluid_step(scene.grid, scene.dtype, viscous=scene.viscous, poisson=scene.poisson)
+
+    variants = {}
+    variants["bed"] = (_scan(make_step(scene), n), (state, params))
+    ref, ref_compile_s = None, 0.0
+    if reference:
+        keep = transfer.materialised
+        forcing.materialised = transfer.materialised = lambda x, guard: x  # trace the reference with the old fusion
+        try:
+            variants["bed_fused_values"] = (_scan(make_step(scene), n), (state, params))
+            t0 = time.perf_counter()
+            ref = variants["bed_fused_values"][0].lower(state, params).compile()
+            ref_compile_s = time.perf_counter() - t0
+        finally:
+            forcing.materialised = transfer.materialised = keep
+    variants["fluid"] = (_scan(fluid_step, n), (state.fluid, params.fluid))
+    p_dt = params.fluid.dt
+    variants["particles"] = (_scan(lambda s, p: advance(s, p, zero, zero, p_dt), n), (state.particles, params.particles))
+
+    compiled, compile_s = {}, {}
+    for k, (fn, args) in variants.items():
+        t0 = time.perf_counter()
+        compiled[k] = ref if k == "bed_fused_values" else fn.lower(*args).compile()
+        compile_s[k] = ref_compile_s if k == "bed_fused_values" else time.perf_counter() - t0
+        jax.block_until_ready(compiled[k](*args))
+    runs = {k: [] for k in variants}
+    for _ in range(repeats):
+        for k, c in compiled.items():
+            args = variants[k][1]
+            t0 = time.perf_counter()
+            jax.block_until_ready(c(*args))
+            runs[k].append((time.perf_counter() - t0) / n)
+    ms = {k: 1e3 * statistics.median(v) for k, v in runs.items()}
+    dt = float(cfg.run.dt)
+    out = {
+        "grid": list(scene.grid.shape), "spheres": scene.particles.n, "markers_per_sphere": scene.ib.layout.count,
+        "dt": dt, "steps_per_call": n, "repeats": repeats,
+        "ms_per_step": ms, "all_ms": {k: [1e3 * x for x in v] for k, v in runs.items()},
+        "compile_s": compile_s,
+        "ib_ms": ms["bed"] - ms["fluid"] - ms["particles"],
+        "ib_share": 1.0 - (ms["fluid"] + ms["particles"]) / ms["bed"],
+        "hours_per_simulated_second": ms["bed"] / dt / 3.6e6,
+    }
+    if reference:
+        out["speedup_vs_fused_values"] = ms["bed_fused_values"] / ms["bed"]
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="configs/cpu_bed.toml")
@@ -55,58 +110,15 @@ def main(argv=None):
         state = initial_state(cfg, scene)
     if scene.kind != "bed":
         sys.exit(f"bed_step.py: {a.config} is a {scene.kind!r} scene; this benchmark needs free spheres in a fluid")
-    params = params_from_config(cfg, scene)
-    n = a.steps
-    dt = float(cfg.run.dt)
-    zero = jnp.zeros_like(state.particles.pos)
-    advance = make_advance(scene.particles)
-    fluid_step = make_fluid_step(scene.grid, scene.dtype, viscous=scene.viscous, poisson=scene.poisson)
-
-    variants = {}
-    variants["bed"] = (_scan(make_step(scene), n), (state, params))
-    keep = transfer.materialised
-    forcing.materialised = transfer.materialised = lambda x, guard: x  # trace the reference with the old fusion
-    try:
-        variants["bed_fused_values"] = (_scan(make_step(scene), n), (state, params))
-        t0 = time.perf_counter()
-        ref = variants["bed_fused_values"][0].lower(state, params).compile()
-        ref_compile_s = time.perf_counter() - t0
-    finally:
-        forcing.materialised = transfer.materialised = keep
-    variants["fluid"] = (_scan(fluid_step, n), (state.fluid, params.fluid))
-    p_dt = params.fluid.dt
-    variants["particles"] = (_scan(lambda s, p: advance(s, p, zero, zero, p_dt), n), (state.particles, params.particles))
-
-    compiled, compile_s = {}, {}
-    for k, (fn, args) in variants.items():
-        t0 = time.perf_counter()
-        compiled[k] = ref if k == "bed_fused_values" else fn.lower(*args).compile()
-        compile_s[k] = ref_compile_s if k == "bed_fused_values" else time.perf_counter() - t0
-        jax.block_until_ready(compiled[k](*args))
-    runs = {k: [] for k in variants}
-    for _ in range(a.repeats):
-        for k, c in compiled.items():
-            args = variants[k][1]
-            t0 = time.perf_counter()
-            jax.block_until_ready(c(*args))
-            runs[k].append((time.perf_counter() - t0) / n)
-    ms = {k: 1e3 * statistics.median(v) for k, v in runs.items()}
-    out = {
-        "config": a.config, "state_from": a.src or "initial state", "grid": list(scene.grid.shape),
-        "spheres": scene.particles.n, "markers_per_sphere": scene.ib.layout.count, "dt": dt,
-        "steps_per_call": n, "repeats": a.repeats,
-        "ms_per_step": ms, "all_ms": {k: [1e3 * x for x in v] for k, v in runs.items()},
-        "compile_s": compile_s,
-        "speedup_vs_fused_values": ms["bed_fused_values"] / ms["bed"],
-        "ib_share": 1.0 - (ms["fluid"] + ms["particles"]) / ms["bed"],
-        "hours_per_simulated_second": ms["bed"] / dt / 3.6e6,
-    }
+    out = {"config": a.config, "state_from": a.src or "initial state"}
+    out.update(time_parts(cfg, scene, state, a.steps, a.repeats))
+    ms, runs = out["ms_per_step"], out["all_ms"]
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(out, indent=1))
-    for k in variants:
-        print(f"{k:18s} {ms[k]:8.2f} ms/step (min {1e3 * min(runs[k]):.2f}), compile {compile_s[k]:.1f} s")
+    for k in ms:
+        print(f"{k:18s} {ms[k]:8.2f} ms/step (min {min(runs[k]):.2f}), compile {out['compile_s'][k]:.1f} s")
     print(f"bed step vs the fused-values reference: x{out['speedup_vs_fused_values']:.2f}; IB share {out['ib_share']:.0%}; "
-          f"{out['hours_per_simulated_second']:.2f} h per simulated second (dt = {dt:g} s)")
+          f"{out['hours_per_simulated_second']:.2f} h per simulated second (dt = {out['dt']:g} s)")
 
 
 if __name__ == "__main__":

@@ -3,8 +3,15 @@ inside a wall-clock budget: one prepared script for a lent device (15 minutes of
 10 minutes per command).
 
     python benchmarks/paper_gpu.py --out DIR --budget-s 420 [--expand 1.3] [--ramp 0.01]
+        [--parts configs/paper_bed_d6.5.toml configs/paper_bed.toml] [--parts-steps 20] [--parts-start NPY|config]
 
 1. ``fluidbed plan``-style facts (cells, markers, memory) and the device JAX sees;
+1b. the bed step's parts for each ``--parts`` config (``benchmarks/bed_step.py``'s ``time_parts``:
+   the whole step, the fluid step alone and the particle advance alone, medians of 3 interleaved
+   calls of ``--parts-steps`` steps, compile apart; IB = whole - fluid - particles), from the
+   fluidized start ``--parts-start`` (default ``configs/paper_bed_fluidized_start.npy``, in the
+   repository: no packing needed; ``config``: each config's own start), with simulated seconds per
+   wall hour (``--parts none`` skips this);
 2. a probe run of one chunk (compile + run, reported apart from the steady rate);
 3. a restart from the probe that fills the rest of the budget (the number of steps is set from the
    probe's measured rate, leaving 15 % for output and analysis);
@@ -35,6 +42,9 @@ def main(argv=None) -> int:
     ap.add_argument("--ramp", type=float, default=0.01)
     ap.add_argument("--chunk", type=int, default=500)
     ap.add_argument("--max-steps", type=int, default=100000)
+    ap.add_argument("--parts", nargs="+", default=["configs/paper_bed_d6.5.toml", "configs/paper_bed.toml"])
+    ap.add_argument("--parts-steps", type=int, default=20)
+    ap.add_argument("--parts-start", default="configs/paper_bed_fluidized_start.npy")
     args = ap.parse_args(argv)
     t_script = time.perf_counter()
 
@@ -51,6 +61,9 @@ def main(argv=None) -> int:
          "run.snapshot_every": 2, "run.steps": args.chunk}
     )
     report = {"device": str(jax.devices()[0]), "plan": plan_dict(cfg), "expand": args.expand, "ramp_s": args.ramp}
+    if args.parts != ["none"]:
+        report["parts"] = step_parts(args.parts, args.parts_steps, args.parts_start)
+        (out / "paper_gpu.json").write_text(json.dumps(json_safe(report), indent=1, default=str))  # kept if the run fails
     run_file = out / "paper_bed.h5"
     probe = fb.run(cfg, run_file, overwrite=True, progress=False)
     report["probe"] = {k: probe[k] for k in ("steps", "wall_s", "compile_s")}
@@ -58,6 +71,7 @@ def main(argv=None) -> int:
     second = fb.run(cfg.replace({"run.steps": 2 * args.chunk}), restart=run_file, progress=False)
     step_s = second["wall_s"] / second["steps"]
     report["step_ms"] = 1e3 * step_s
+    report["simulated_s_per_wall_hour"] = 3600.0 / step_s * cfg.run.dt
     left = args.budget_s - (time.perf_counter() - t_script)
     n_more = int(0.85 * left / step_s) // args.chunk * args.chunk
     total = min(args.max_steps, 2 * args.chunk + max(n_more, 0))
@@ -82,6 +96,32 @@ def main(argv=None) -> int:
     (out / "paper_gpu.json").write_text(json.dumps(report, indent=1, default=str))
     print(json.dumps({k: report[k] for k in report if k != "plan"}, default=str))
     return 0
+
+
+def step_parts(configs, steps: int, start: str) -> dict:
+    """``time_parts`` of each config's bed step from the sphere centres in ``start`` (``"config"``:
+    the config's own start)."""
+    import sys
+
+    import fluidbed_jax as fb
+    from fluidbed_jax.scene import initial_state, scene_from_config
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bed_step import time_parts
+
+    out = {}
+    for path in configs:
+        cfg = fb.load_config(path)
+        if start != "config":
+            cfg = cfg.replace({"particles.init": "file", "particles.positions_file": start})
+        scene = scene_from_config(cfg)
+        r = time_parts(cfg, scene, initial_state(cfg, scene), steps, repeats=3, reference=False)
+        r["simulated_s_per_wall_hour"] = 3.6e6 / r["ms_per_step"]["bed"] * cfg.run.dt
+        out[path] = r
+        print(f"{path}: {r['grid']} cells, bed {r['ms_per_step']['bed']:.2f} ms/step (fluid {r['ms_per_step']['fluid']:.2f}, "
+              f"particles {r['ms_per_step']['particles']:.2f}, IB {r['ib_ms']:.2f}), compile {r['compile_s']['bed']:.0f} s; "
+              f"{r['simulated_s_per_wall_hour']:.3g} simulated s per wall hour", flush=True)
+    return out
 
 
 if __name__ == "__main__":
