@@ -89,6 +89,9 @@ def cfd_dem_run(cfg, path: Path) -> Path:
     if path.exists():
         with fb.open_run(path) as ds:
             done = int(ds["diag_step"].values[-1])
+            have = fb.run_config(ds)["cfd_dem"].get("correction", [0.0, 0.0, 0.0])
+        if not np.allclose(have, cfg.cfd_dem.correction, rtol=1e-5, atol=1e-6):
+            raise SystemExit(f"{path}: ran with cfd_dem.correction = {have}, not {list(cfg.cfd_dem.correction)}")
         if done >= cfg.run.steps:
             return path
         fb.run(cfg, restart=path)
