@@ -288,6 +288,12 @@ def packed_positions(cfg: Config) -> np.ndarray:
         legacy = meta is None and pt.packing_friction == 0.1 and pt.packing_restitution == 0.5
         if x.shape == (pt.count, 3) and (legacy or meta == protocol):
             return x
+        if meta is None and pt.positions_file:  # a file of the user's, not a cache of ours: never overwritten
+            raise ConfigError(
+                f"particles.positions_file = {pt.positions_file!r} exists without the packing protocol file "
+                f"{str(meta_path)!r}: with particles.init = 'packed' it would be settled anew and overwritten. "
+                "Use particles.init = 'file' to start from it, or leave positions_file empty to cache the "
+                "packing beside the run's output")
     faces = faces_from_bc(cfg.bc)
     faces = tuple((("wall", "wall") if f[1] == "open" else f) for f in faces)  # a lid for settling
     # the loose lattice the spheres fall from may need more height than the box has: settle in a

@@ -151,6 +151,17 @@ def test_positions_file_that_is_not_numpy(tmp_path):
     _assert_refused(*_cli(["run", "c.toml", "--out", "o.h5", "--no-progress"], tmp_path), "particles.positions_file")
 
 
+def test_packed_start_never_overwrites_a_positions_file(tmp_path):
+    """``init = "packed"`` caches its packing in ``positions_file`` when one is named; a file there
+    that the packer did not write (no protocol file beside it) is the user's and is refused, not
+    settled anew over (the directory listing, sizes and times included, is unchanged)."""
+    np.save(tmp_path / "mine.npy", np.array([[0.002, 0.0015, 0.002], [0.001, 0.001, 0.005], [0.003, 0.002, 0.006], [0.002, 0.001, 0.007]]))
+    # (a protocol other than the default, whose caches from before protocol files are still read)
+    d = {**GOOD, "particles": {"count": 4, "init": "packed", "positions_file": "mine.npy", "packing_restitution": 0.1}}
+    (tmp_path / "c.toml").write_text(_toml(d))
+    _assert_refused(*_cli(["run", "c.toml", "--out", "o.h5", "--no-progress"], tmp_path), "mine.npy", "overwritten", "init = 'file'")
+
+
 def _foreign_and_truncated(tmp_path):
     with h5py.File(tmp_path / "foreign.h5", "w") as f:
         f["data"] = np.zeros(3)
