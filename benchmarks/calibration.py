@@ -116,7 +116,7 @@ def figure(rows: dict, out: Path, t_start: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    fig, ax = plt.subplots(figsize=(9.5, 3.6))
     for label, r in rows.items():
         with fb.open_run(r["run"]) as ds:
             t, h = ds["diag_time"].values, 1e3 * ds["bed_height_mean"].values
@@ -125,7 +125,7 @@ def figure(rows: dict, out: Path, t_start: float) -> None:
     ax.axvline(t_start, color="0.6", lw=0.8, ls=":")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("bed height 2<z> (mm)")
-    ax.legend(fontsize=8, frameon=False)
+    ax.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=130)
@@ -174,7 +174,8 @@ def main(argv=None) -> int:
                                                    wall_s=time.perf_counter() - tc)
     for label, r in rows.items():
         print(f"  {label:>40}: 2<z> {r['bed_height_mm']:.2f} +- {r['bed_height_std_mm']:.2f} mm, porosity "
-              f"{r['bed_porosity']:.3f}, dp/W {r['pressure_drop_over_weight']:.3f}, period {r['period_s']}")
+              f"{r['bed_porosity']:.3f}, dp/W {r['pressure_drop_over_weight']:.3f}, period {r['period_s']} s "
+              f"(mean-crossings {r['period_crossings_s']} s), rms {r['rms_mm']:.2f} mm")
     fig = ROOT / "benchmarks" / "figures" / f"calibration_{args.dns.stem}.png"
     figure(rows, fig, args.t_start)
     rec = {"dns": str(args.dns), "config": str(args.config), "closure": closure, "filter": args.filter,
