@@ -31,7 +31,6 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fluidbed_jax.scene import params_from_config  # noqa: E402
 from fluidbed_jax.sensitivity import make_objective  # noqa: E402
 from fluidbed_jax.simulate import advance, checkpoint_state  # noqa: E402
 
@@ -53,8 +52,7 @@ def main(argv=None):
     ap.add_argument("--out", default=None)
     a = ap.parse_args(argv)
     out = Path(a.out) if a.out else Path(__file__).parent / "results" / f"bed_sensitivity_{Path(a.run).stem}.json"
-    cfg, scene, state = checkpoint_state(a.run, {"run.precision": "float64"})
-    params = params_from_config(cfg, scene)
+    cfg, scene, state, params = checkpoint_state(a.run, {"run.precision": "float64"}, with_params=True)
     t0 = time.perf_counter()
     starts = [state]
     for _ in range(a.members - 1):
@@ -64,7 +62,7 @@ def main(argv=None):
     res = {"run": str(a.run), "model": cfg.run.model, "members": a.members, "spacing_steps": a.spacing, "steps": a.steps,
            "dt": cfg.run.dt, "rel_step": a.rel_step, "starts_s": t_starts, "objectives": {}}
     for obj in a.objectives:
-        f, theta0 = make_objective(cfg, obj, a.keys, steps=a.steps, start=(scene, state))
+        f, theta0 = make_objective(cfg, obj, a.keys, steps=a.steps, start=(scene, state, params))
         th = {k: jnp.asarray(v, jnp.float64) for k, v in theta0.items()}
         value = jax.jit(f)
         jvp = jax.jit(lambda t, tan, s: jax.jvp(lambda x: f(x, s), (t,), (tan,)))

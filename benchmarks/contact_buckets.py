@@ -21,7 +21,6 @@ import jax
 import jax.numpy as jnp
 
 import fluidbed_jax.particles.resolver as resolver
-from fluidbed_jax.scene import params_from_config
 from fluidbed_jax.simulate import checkpoint_state, compiled_chunk
 
 OUT = Path(__file__).resolve().parent / "results" / "contact_buckets.jsonl"
@@ -34,8 +33,7 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--variants", nargs="+", default=["4:2", "2:3", "2:4"], help="RATIO:BUCKETS, the first is the reference")
     a = ap.parse_args(argv)
-    cfg, scene, state = checkpoint_state(a.run)
-    params = params_from_config(cfg, scene)
+    cfg, scene, state, params = checkpoint_state(a.run, with_params=True)
     ps = scene.particles
     contacts = [int(x) for x in state.particles.contacts]
     print(f"{a.run}: capacities {ps.max_contacts} pairs, {ps.max_wall_contacts} wall; close now {contacts}", flush=True)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from fluidbed_jax.scene import make_step, params_from_config
+from fluidbed_jax.scene import make_step
 from fluidbed_jax.sensitivity import PARAMETERS, _leaves_of
 from fluidbed_jax.simulate import checkpoint_state, diagnostics
 
@@ -38,9 +38,9 @@ def main(argv=None):
     ap.add_argument("--objective", default="bed_height_mean")
     a = ap.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
-    cfg, scene, state0 = checkpoint_state(a.run, {"run.precision": "float64"})
+    # the parameters a restart steps with (the clock origin included, if run.dt changed during the run)
+    cfg, scene, state0, params0 = checkpoint_state(a.run, {"run.precision": "float64"}, with_params=True)
     step = make_step(scene)
-    params0 = params_from_config(cfg, scene)
     leaves = _leaves_of(cfg, a.key, [a.key])
     scale = PARAMETERS[a.key].scale
     theta0 = float(leaves(params0)[0]) / scale

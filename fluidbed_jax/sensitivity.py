@@ -217,8 +217,10 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
     ``f`` is pure and jit-able; differentiate it with :func:`jax.grad`, :func:`jax.jvp` or vmap it.
     ``state``: the start (a state of the config's scene, e.g. a run file's checkpoint, or the members
     of an ensemble of starts through one compiled ``f``); ``None``: the state of ``start``.
-    ``start``: ``(scene, state)``, e.g. ``simulate.checkpoint_state(run_file)[1:]``; ``None``: the
-    config's scene and initial state.
+    ``start``: ``(scene, state)`` or ``(scene, state, params)``, e.g.
+    ``simulate.checkpoint_state(run_file, with_params=True)[1:]`` (the parameters a restart steps
+    with, whose clock origin is not zero once ``run.dt`` changed during the run; without them the
+    config's); ``None``: the config's scene and initial state.
     ``checkpointing``: ``"segments"`` (``jax.checkpoint`` per segment of ``segment`` steps),
     ``"store"`` (every step kept) or ``"recursive"`` (diffrax's ``RecursiveCheckpointAdjoint`` with
     ``checkpoints`` stored states, default diffrax's; reverse mode only).
@@ -228,11 +230,12 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
     if checkpointing == "store":
         segment = 0
     n, (t0, t1) = check_request(cfg, objective, wrt, window, steps)
-    scene, state0 = (scene_from_config(cfg), None) if start is None else start
+    scene, state0, params0 = (scene_from_config(cfg), None, None) if start is None else (tuple(start) + (None,))[:3]
     step = make_step(scene)
     if state0 is None:
         state0 = initial_state(cfg, scene)
-    params0 = params_from_config(cfg, scene)
+    if params0 is None:
+        params0 = params_from_config(cfg, scene)
     dt = cfg.run.dt
     # weight of each step's diagnostic: 1 / count for the steps whose end time is inside the window
     t_end = dt * np.arange(1, n + 1)
