@@ -326,7 +326,8 @@ def make_cfd_dem_step(scene: CFDDEMScene):
         force = drag + fpress
         # 2. particles to x^{n+1} (gravity inside the resolver; buoyancy of the hydrostatic part here)
         new_ps = ps if scene.fixed else advance(ps, pp, force - rho * vp * g[None, :], jnp.zeros_like(force), dt)
-        t1 = gas.time + dt
+        # the clock as the DNS's: origin + step * dt (a float32 running sum drifts by 1.2e-3 over 3e5 steps)
+        t1 = fp.time_origin.astype(dtype) + (gas.step + 1).astype(dtype) * dt
         eps_c1, eps_f1 = porosities(new_ps.pos, R, grid, dtype, scene.map_kw)
         if not scene.two_way:  # the gas velocity and pressure held; the porosity follows the particles
             held = GasState(vel=gas.vel, p=gas.p, eps=eps_c1, time=t1, step=gas.step + 1)

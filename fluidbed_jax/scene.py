@@ -446,8 +446,8 @@ def fluid_params_from_config(cfg: Config, dtype) -> FluidParams:
 
 def with_time_origin(params, origin: float):
     """``params`` whose clock reads ``origin + step * dt`` (``time_origin`` of the fluid's or the
-    granular model's parameters): a run continued with another ``run.dt`` goes on from its
-    checkpoint's time. The CFD-DEM gas clock is a running sum and needs no origin."""
+    granular model's parameters; CFD-DEM reads its fluid's): a run continued with another ``run.dt``
+    goes on from its checkpoint's time."""
     def _set(p):
         return eqx.tree_at(lambda q: q.time_origin, p, jnp.asarray(origin, jnp.result_type(p.dt)))
     if isinstance(params, (FluidParams, GranularParams)):

@@ -306,9 +306,14 @@ def _clock_origin(cfg: Config, stored: dict, attrs: dict, state) -> tuple[float,
     rec = json.loads(attrs.get("clock", "") or "{}")
     dt_ck = float(rec.get("dt", stored.get("run", {}).get("dt", cfg.run.dt)))
     origin = float(rec.get("time_origin", 0.0))
-    if cfg.run.dt == dt_ck:
-        return origin, None
     t, s = (np.asarray(x) for x in clock(state))
+    if cfg.run.dt == dt_ck:
+        # A clock that is not origin + step * dt to within a tenth of a step (or float32 rounding) was
+        # a running sum (CFD-DEM files written before its clock was made exact): it goes on from
+        # the checkpoint's time, so that the record's time never steps back.
+        if abs(float(t) - (origin + int(s) * dt_ck)) > max(0.1 * dt_ck, 1e-6 * abs(float(t))):
+            return float(t) - int(s) * dt_ck, None
+        return origin, None
     return float(t) - int(s) * cfg.run.dt, dt_ck
 
 

@@ -137,6 +137,30 @@ def test_cfd_dem_run_restarts_bitwise(tmp_path):
 
 
 @pytest.mark.slow
+def test_cfd_dem_clock_is_origin_plus_step_dt(tmp_path):
+    """The gas clock reads step * dt as the DNS's does, to the last bit of float32 (a running sum
+    drifted by 1.2e-3 s over 3e5 steps); a checkpoint whose clock was such a sum goes on from its
+    own time, so the record's time never steps back."""
+    import h5py
+
+    import fluidbed_jax as fb
+
+    cfg = fb.load_config(CFD_BED)
+    fb.run(cfg.replace({"run.steps": 20}), tmp_path / "a.h5")
+    with fb.open_run(tmp_path / "a.h5") as ds:
+        t = np.asarray(ds["diag_time"], np.float32)
+    np.testing.assert_array_equal(t, np.float32(1e-5) * np.arange(0, 21, 10, dtype=np.float32))
+    drift = 0.5e-5  # half a step ahead, as a running sum's error after ~1e5 steps
+    with h5py.File(tmp_path / "a.h5", "r+") as h:
+        h["checkpoint/gas_time"][()] = np.float32(20e-5 + drift)
+    fb.run(cfg, restart=tmp_path / "a.h5")
+    with fb.open_run(tmp_path / "a.h5") as ds:
+        t = np.asarray(ds["diag_time"])
+    assert np.all(np.diff(t) > 0)
+    np.testing.assert_allclose(t[-2:], [30e-5 + drift, 40e-5 + drift], rtol=1e-6)
+
+
+@pytest.mark.slow
 def test_minimum_fluidization_approaches_the_closure_balance():
     """U_mf of a simple-cubic stack against the closure's homogeneous balance: the stack's ends (its
     top cell is looser) raise it by an amount that halves when the stack doubles (measured +13.6 % and
