@@ -210,8 +210,11 @@ def test_float64_config_runs_in_float64_without_x64_preset(tmp_path):
 def test_run_file_of_an_earlier_format_restarts(tmp_path):
     """``tests/data/run_format0_bed.h5`` was written by the code before ``run.model`` and the
     CFD-DEM model existed (20 steps of a 3-sphere bed, float64). Continued by today's code to 40
-    steps, it equals today's uninterrupted 40-step run bitwise: its config keys and checkpoint
-    names are still understood, a key it lacks takes its default."""
+    steps, it equals today's uninterrupted 40-step run: its config keys and checkpoint names are
+    still understood, a key it lacks takes its default. To float64 round-off, not bitwise: its
+    first 20 steps ran on another machine, and XLA:CPU compiles for the host's CPU features, so the
+    same step can differ in the last bits (measured: 5e-12 relative after 40 steps on an AVX-512
+    host); a field read into the wrong place, or a default that differs, would differ at O(1)."""
     import shutil
     from pathlib import Path
 
@@ -229,7 +232,11 @@ def test_run_file_of_an_earlier_format_restarts(tmp_path):
     b, _ = read_checkpoint(tmp_path / "old.h5")
     assert set(a) == set(b)
     for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        if np.issubdtype(np.asarray(a[k]).dtype, np.floating):
+            scale = max(float(np.max(np.abs(a[k]))), 1e-300)
+            np.testing.assert_allclose(b[k], a[k], rtol=1e-9, atol=1e-9 * scale, err_msg=k)
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
 
 
 def test_checkpoint_names_are_versioned(tmp_path, cfg, monkeypatch):
