@@ -1,11 +1,12 @@
 """The paper's bed in CFD-DEM: closure, gas-cell size, porosity mapping and drag factor, side by side.
 
     python benchmarks/cfddem_variants.py [--config configs/paper_bed_cfddem.toml] [--steps 100000]
-        [--only NAME ...] [--t-start 0.2] [--table-only] [--out benchmarks/results/cfddem_variants.json]
+        [--only NAME ...] [--t-start 0.2] [--t-end T] [--table-only] [--out benchmarks/results/cfddem_variants.json]
 
 Each variant is the config with a few keys changed (``VARIANTS``), run as ``runs/<config name>_<variant>.h5``:
 a missing run file is started, one short of ``--steps`` is continued from its checkpoint (``--restart``),
-so the sweep can be stopped and resumed. The table gives, over ``t >= --t-start``, the mean bed height
+so the sweep can be stopped and resumed. The table gives, over ``--t-start <= t <= --t-end`` (one window
+for runs of different lengths), the mean bed height
 2<z> with its standard deviation, the 99 % height, the bed porosity, the pressure drop over the bed's
 buoyant weight, the oscillation's period (spectral peak and mean-crossing cycles) and rms amplitude,
 and the cost per simulated second, from ``fluidbed_jax.analysis.bed_statistics`` and each run's
@@ -63,6 +64,7 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=100000)
     ap.add_argument("--only", nargs="+", choices=sorted(VARIANTS), default=None)
     ap.add_argument("--t-start", type=float, default=0.2)
+    ap.add_argument("--t-end", type=float, default=None, help="end of the window (s); default: each run's end")
     ap.add_argument("--runs", default="runs")
     ap.add_argument("--table-only", action="store_true")
     ap.add_argument("--out", default="benchmarks/results/cfddem_variants.json")
@@ -79,11 +81,12 @@ def main(argv=None):
                 results.setdefault(name, {})["wall_s_per_simulated_s"] = timing[0] / (timing[1] * cfg.run.dt)
         if _last_step(path) <= 0:
             continue
-        stats = bed_statistics(path, t_start=a.t_start)
+        stats = bed_statistics(path, t_start=a.t_start, t_end=a.t_end)
         results.setdefault(name, {}).update(changes=VARIANTS[name], run=str(path), stats=stats)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(results, indent=1))
-    print(f"over t >= {a.t_start} s; the paper: DEM 26.2 mm, DNS 29.0 mm")
+    window = f"{a.t_start} <= t <= {a.t_end}" if a.t_end is not None else f"t >= {a.t_start}"
+    print(f"over {window} s; the paper: DEM 26.2 mm, DNS 29.0 mm")
     print("| variant | changes | t (s) | 2<z> (mm) | 99 % height (mm) | porosity | dp / weight | period, spectral / crossings (s) | rms of 2<z> (mm) | h per simulated s |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name in names:

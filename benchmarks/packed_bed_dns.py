@@ -1,7 +1,7 @@
 """The DNS pressure gradient through the paper's packed bed, fixed spheres, against Ergun and Beetstra.
 
     python benchmarks/packed_bed_dns.py [--config configs/paper_bed_d6.5.toml] [--d-over-dx 6.5 9.75]
-        [--u0 0.05 0.25] [--mdf 1] [--steps 600] [--height 0.0268] [--out benchmarks/results/packed_bed_dns.jsonl]
+        [--u0 0.05 0.25] [--mdf 1] [--steps 800] [--height 0.0268] [--out benchmarks/results/packed_bed_dns.jsonl]
 
 The config's packing (``particles.init = "packed"``: its cached settled bed, 2000 spheres) is held
 fixed in the config's box, cut to ``--height`` (the packing's top is at 22.2 mm), and the gas is
@@ -34,16 +34,16 @@ import numpy as np
 from scipy.optimize import brentq
 
 import fluidbed_jax as fb
-from fluidbed_jax.closures import beetstra, ergun_wen_yu
+from fluidbed_jax.closures import beetstra, ergun_wen_yu, sphere_box_volume
 from fluidbed_jax.scene import packed_positions
 
 
-def slab_porosity(pos, R, z0, z1, area):
-    """Gas fraction of the slab z0 < z < z1: each sphere's exact volume between the two planes."""
-    a = np.clip(z0 - pos[:, 2], -R, R)
-    b = np.clip(z1 - pos[:, 2], -R, R)
-    vol = math.pi * ((R * R * b - b**3 / 3) - (R * R * a - a**3 / 3))
-    return 1.0 - float(np.sum(vol)) / (area * (z1 - z0))
+def slab_porosity(pos, R, z0, z1, size):
+    """Gas fraction of the slab z0 < z < z1 across the box: each sphere's exact volume in it."""
+    lo = np.array([0.0, 0.0, z0])
+    hi = np.array([size[0], size[1], z1])
+    vol = sphere_box_volume(pos, R, lo[None, :], hi[None, :])
+    return 1.0 - float(np.sum(vol)) / (size[0] * size[1] * (z1 - z0))
 
 
 def mehta_hawley_gradient(eps, u, mu, rho, d, hydraulic_diameter):
@@ -104,7 +104,7 @@ def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir):
     out.unlink()
     ring_area = 1.0 - (cells[0] - 2) * (cells[1] - 2) / (cells[0] * cells[1])
     R = base.particles.diameter / 2
-    eps = slab_porosity(pos, R, slab[0], slab[1], size[0] * size[1])
+    eps = slab_porosity(pos, R, slab[0], slab[1], size)
     return {"d_over_dx": d_over_dx, "u0": u0, "mdf": mdf, "steps": steps, "cells": cells, "slab": list(slab),
             "porosity": eps, "gradient": float(grads[-1]), "gradient_half": float(grads[-2]) if len(grads) > 2 else None,
             "wall_ring_flux_share": wall_share, "wall_ring_area_share": ring_area, "max_w": max_w, "wall_s": wall}
@@ -116,7 +116,7 @@ def main(argv=None):
     ap.add_argument("--d-over-dx", type=float, nargs="+", default=[6.5, 9.75])
     ap.add_argument("--u0", type=float, nargs="+", default=[0.05, 0.25])
     ap.add_argument("--mdf", type=int, nargs="+", default=[1])
-    ap.add_argument("--steps", type=int, default=600)
+    ap.add_argument("--steps", type=int, default=800)
     ap.add_argument("--height", type=float, default=0.0268, help="box height (m), above the packing's top")
     ap.add_argument("--slab", type=float, nargs=2, default=[0.004, 0.016], help="the bed's interior (m)")
     ap.add_argument("--out", default="benchmarks/results/packed_bed_dns.jsonl")

@@ -205,8 +205,9 @@ def crossing_period(t, x):
     return float(np.mean(np.diff(tc))), int(len(tc) - 1)
 
 
-def bed_statistics(run_path, *, t_start=0.0) -> dict:
-    """Time statistics of a bed run's diagnostics from ``t_start`` on: mean and standard deviation of
+def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
+    """Time statistics of a bed run's diagnostics over ``t_start <= t <= t_end`` (``None``: to the
+    end), so that runs of different lengths compare over one window: mean and standard deviation of
     each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
     also as fractions of the bed's buoyant weight (``None`` without weight), and the period and rms
     amplitude of the bed-height oscillation (:func:`dominant_period` and :func:`crossing_period` of
@@ -216,9 +217,10 @@ def bed_statistics(run_path, *, t_start=0.0) -> dict:
             raise RunFileError(f"run file {str(run_path)!r}: has no bed diagnostics (not a particle run)")
         cfg = load_config(run_config(ds))
         t = ds["diag_time"].values
-        sel = t >= t_start
+        sel = (t >= t_start) & (t <= (np.inf if t_end is None else t_end))
         if np.count_nonzero(sel) < 2:
-            raise RunFileError(f"run file {str(run_path)!r}: fewer than 2 diagnostics at t >= {t_start} s (last t = {t[-1]:.4g} s)")
+            window = f"{t_start} <= t <= {t_end}" if t_end is not None else f"t >= {t_start}"
+            raise RunFileError(f"run file {str(run_path)!r}: fewer than 2 diagnostics at {window} s (last t = {t[-1]:.4g} s)")
         series = {k: ds[k].values[sel] for k in BED_SERIES if k in ds}
         t = t[sel]
     pt = cfg.particles

@@ -168,6 +168,10 @@ def test_analyze_a_bed_run(tiny_run):
     assert b["force_z_over_weight"] == pytest.approx(fz.mean() / weight, rel=1e-12)
     with pytest.raises(fb.io.RunFileError, match="fewer than 2 diagnostics"):
         bed_statistics(res["path"], t_start=1.0)
+    with fb.open_run(res["path"]) as run:
+        t = run["diag_time"].values
+    part = bed_statistics(res["path"], t_end=float(t[2]))  # the first three records
+    assert part["samples"] == 3 and part["mean"]["bed_height_mean"] == pytest.approx(h[:3].mean(), rel=1e-12)
 
 
 @pytest.mark.parametrize("f", [6.1, 12.0, 23.7])
