@@ -6,9 +6,10 @@ Variants, each a jit-compiled ``lax.scan`` of ``--steps`` steps (compile time re
 interleaved (one call of each per round, ``--repeats`` rounds) so that the machine's load drifts
 over all of them alike; medians and the ratio to the reference:
 
-* ``bed``: the step as the run driver compiles it (fluid + IB + particles);
-* ``bed_fused_values``: the same with the stencils and the marker slip left to XLA's fusion (the
-  code before ``ib.transfer.materialised``): the reference;
+* ``bed``: the step as the run driver compiles it with the config's ``ib.transfer`` (fluid + IB +
+  particles): the reference;
+* ``bed_host`` (where numba loads): the same step with the IB transfers as the compiled host loops
+  of ``fluidbed_jax.ib.host`` (``ib.transfer = "host"``); the final states of the two are compared;
 * ``fluid``: the fluid step alone on the same grid;
 * ``particles``: the particle advance alone (collisions, zero hydrodynamic force).
 
@@ -17,6 +18,7 @@ simulated second = ms/step x (1 / dt) / 3.6e6. Writes benchmarks/results/bed_ste
 """
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -29,7 +31,7 @@ import jax.numpy as jnp
 from fluidbed_jax import io, simulate
 from fluidbed_jax.config import load_config
 from fluidbed_jax.fluid.step import make_fluid_step
-from fluidbed_jax.ib import forcing, transfer
+from fluidbed_jax.ib import host
 from fluidbed_jax.particles import make_advance
 from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
 
@@ -39,8 +41,9 @@ def _scan(step, n):
 
 
 def time_parts(cfg, scene, state, steps: int = 100, repeats: int = 3, reference: bool = True) -> dict:
-    """Median ms per step of the variants above (``reference=False``: without ``bed_fused_values``),
-    compile times apart, and the IB share ``1 - (fluid + particles) / bed``."""
+    """Median ms per step of the variants above (``reference=False``: without ``bed_host``),
+    compile times apart, the IB share ``1 - (fluid + particles) / bed``, and the largest difference
+    between the final states of ``bed`` and ``bed_host`` relative to each field's largest value."""
     params = params_from_config(cfg, scene)
     n = steps
     zero = jnp.zeros_like(state.particles.pos)
@@ -49,27 +52,20 @@ def time_parts(cfg, scene, state, steps: int = 100, repeats: int = 3, reference:
 
     variants = {}
     variants["bed"] = (_scan(make_step(scene), n), (state, params))
-    ref, ref_compile_s = None, 0.0
+    reference = reference and host.available() and scene.ib.transfer != "host"
     if reference:
-        keep = transfer.materialised
-        forcing.materialised = transfer.materialised = lambda x, guard: x  # trace the reference with the old fusion
-        try:
-            variants["bed_fused_values"] = (_scan(make_step(scene), n), (state, params))
-            t0 = time.perf_counter()
-            ref = variants["bed_fused_values"][0].lower(state, params).compile()
-            ref_compile_s = time.perf_counter() - t0
-        finally:
-            forcing.materialised = transfer.materialised = keep
+        other = dataclasses.replace(scene, ib=dataclasses.replace(scene.ib, transfer="host"))
+        variants["bed_host"] = (_scan(make_step(other), n), (state, params))
     variants["fluid"] = (_scan(fluid_step, n), (state.fluid, params.fluid))
     p_dt = params.fluid.dt
     variants["particles"] = (_scan(lambda s, p: advance(s, p, zero, zero, p_dt), n), (state.particles, params.particles))
 
-    compiled, compile_s = {}, {}
+    compiled, compile_s, final = {}, {}, {}
     for k, (fn, args) in variants.items():
         t0 = time.perf_counter()
-        compiled[k] = ref if k == "bed_fused_values" else fn.lower(*args).compile()
-        compile_s[k] = ref_compile_s if k == "bed_fused_values" else time.perf_counter() - t0
-        jax.block_until_ready(compiled[k](*args))
+        compiled[k] = fn.lower(*args).compile()
+        compile_s[k] = time.perf_counter() - t0
+        final[k] = jax.block_until_ready(compiled[k](*args))
     runs = {k: [] for k in variants}
     for _ in range(repeats):
         for k, c in compiled.items():
@@ -89,7 +85,13 @@ def time_parts(cfg, scene, state, steps: int = 100, repeats: int = 3, reference:
         "hours_per_simulated_second": ms["bed"] / dt / 3.6e6,
     }
     if reference:
-        out["speedup_vs_fused_values"] = ms["bed_fused_values"] / ms["bed"]
+        out["speedup_host_transfers"] = ms["bed"] / ms["bed_host"]
+        diff = 0.0
+        for a, b in zip(jax.tree_util.tree_leaves(final["bed_host"]), jax.tree_util.tree_leaves(final["bed"])):
+            if jnp.issubdtype(a.dtype, jnp.floating) and a.size:
+                scale = float(jnp.max(jnp.abs(b))) or 1.0
+                diff = max(diff, float(jnp.max(jnp.abs(a - b))) / scale)
+        out["final_state_max_relative_difference"] = diff
     return out
 
 
@@ -117,7 +119,10 @@ def main(argv=None):
     Path(a.out).write_text(json.dumps(out, indent=1))
     for k in ms:
         print(f"{k:18s} {ms[k]:8.2f} ms/step (min {min(runs[k]):.2f}), compile {out['compile_s'][k]:.1f} s")
-    print(f"bed step vs the fused-values reference: x{out['speedup_vs_fused_values']:.2f}; IB share {out['ib_share']:.0%}; "
+    if "speedup_host_transfers" in out:
+        print(f"host transfers: x{out['speedup_host_transfers']:.2f} on the bed step (final states differ by "
+              f"{out['final_state_max_relative_difference']:.1e} of each field's largest value)")
+    print(f"IB share {out['ib_share']:.0%}; "
           f"{out['hours_per_simulated_second']:.2f} h per simulated second (dt = {out['dt']:g} s)")
 
 

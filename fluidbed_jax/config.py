@@ -107,6 +107,8 @@ class IBSection:
     retraction: float = 0.3
     iterations: int = 3
     markers: int = 0
+    # how markers and grid exchange values: XLA's gather/scatter, or compiled host loops on a CPU
+    transfer: Literal["xla", "host"] = "xla"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -423,6 +425,12 @@ def _check_particles(cfg: Config) -> None:
             raise ConfigError(f"particles.sieve_gap = {pt.sieve_gap:g}: must be 0 (the least gap) or >= {least:g} grid "
                               f"spacings (kernel {cfg.ib.kernel}, retraction {cfg.ib.retraction:g}), so that the "
                               "kernel support of a sphere on the sieve stays clear of the outflow face")
+    if cfg.ib.transfer == "host":
+        import importlib.util
+
+        if importlib.util.find_spec("numba") is None:
+            raise ConfigError("ib.transfer = 'host': needs numba, which is not installed (pip install 'fluidbed_jax[host]'); "
+                              "allowed without it: 'xla'")
     lo, hi = cfg.particle_region()
     box = cfg.particle_box()
     for a in range(3):

@@ -358,7 +358,8 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
             # free spheres: the bed step (coupled.py) always rebuilds the stencils and ignores
             # IBScene.motion, which only selects the fixed/prescribed variants of make_ib_step
             motion = "fixed" if pt.motion == "free" else pt.motion
-            ib = IBScene(pt.count, MarkerLayout(count, cfg.ib.retraction), cfg.ib.kernel, cfg.ib.iterations, motion)
+            ib = IBScene(pt.count, MarkerLayout(count, cfg.ib.retraction), cfg.ib.kernel, cfg.ib.iterations, motion,
+                         cfg.ib.transfer)
         if pt.motion == "free" or not cfg.fluid.enabled:
             pscene = _particle_scene(cfg, positions)
     if cfg.run.devices > 1:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import fluidbed_jax as fb
+from fluidbed_jax.ib import host
 from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
 
 BOX = {"size": [0.004, 0.003, 0.008], "cells": [24, 18, 48]}  # h = d/6 for d = 1 mm
@@ -52,8 +53,12 @@ def test_scene_kinds_compile_only_what_they_need():
     s, prim, _ = _primitives(_cfg(particles={"count": 4, "motion": "fixed"}))
     assert s.kind == "ib" and "scatter-add" in prim
     assert "floor" not in prim  # fixed spheres: stencils precomputed outside the step
-    s, prim, _ = _primitives(_cfg(particles={"count": 4, "motion": "prescribed", "velocity": [0.0, 0.0, 0.01]}))
+    moving = {"count": 4, "motion": "prescribed", "velocity": [0.0, 0.0, 0.01]}
+    s, prim, _ = _primitives(_cfg(particles=moving))
     assert "floor" in prim  # moving spheres: stencils rebuilt every step
+    if host.available():  # the host loops build each marker's window inside the transfer
+        s, prim, _ = _primitives(_cfg(particles=moving, ib={"transfer": "host"}))
+        assert "pure_callback" in prim and "floor" not in prim and "scatter-add" not in prim
     s, prim, _ = _primitives(_cfg(particles={"count": 1, "init": "random"}))
     assert s.kind == "bed" and s.particles.search == "none" and "sort" not in prim  # one sphere: no search
     s, prim, _ = _primitives(_cfg(particles={"count": 20, "init": "random"}, collisions={"search": "cells"}))

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from ..grid import Grid
 from .markers import MarkerLayout
-from .transfer import interpolate, make_stencils, materialised, spread
+from .transfer import MarkerSupport, interpolate, interpolate_all, make_stencils, materialised, spread, spread_all
 
 
 def marker_offsets(layout: MarkerLayout, radius, h, orientation=None, dtype=jnp.float32):
@@ -50,13 +50,23 @@ def direct_forcing(vel, stencils, target, iterations: int, vol_ratio, grid: Grid
 
     Args:
         vel: predicted velocity ``(u, v, w)``.
-        stencils: the three component :class:`~fluidbed_jax.ib.transfer.Stencil` s.
+        stencils: the three component :class:`~fluidbed_jax.ib.transfer.Stencil` s (or
+            :class:`~fluidbed_jax.ib.transfer.MarkerSupport` s for the host transfers).
         target: ``(M, 3)`` marker velocities, m/s.
         iterations: forcing passes (1 = Uhlmann's direct forcing; > 1 multidirect).
         vol_ratio: ``dV_l / h^3``.
     Returns:
         the forced velocity and ``(M, 3)`` the summed velocity increments ``dt F_l`` (m/s).
     """
+    if isinstance(stencils[0], MarkerSupport):
+        # the three components at once, in one host loop each way (the components do not interact
+        # within a pass, so this is the same arithmetic as the component loop below)
+        incr = jnp.zeros_like(target)
+        for _ in range(iterations):
+            slip = target - interpolate_all(vel, stencils, grid)
+            vel = tuple(v + f for v, f in zip(vel, spread_all(slip * vol_ratio, stencils, grid)))
+            incr = incr + slip
+        return vel, incr
     vel = list(vel)
     incr = [jnp.zeros(target.shape[0], vel[0].dtype) for _ in range(3)]
     for _ in range(iterations):

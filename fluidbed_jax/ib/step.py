@@ -1,7 +1,8 @@
 """The particle-resolved step: fluid prediction, immersed-boundary forcing, projection.
 
-Static choices (:class:`IBScene`): number of spheres, marker layout, kernel, forcing iterations and
-the sphere motion:
+Static choices (:class:`IBScene`): number of spheres, marker layout, kernel, forcing iterations, the
+transfer implementation (XLA's windowed gather and scatter, or on a CPU the host loops of
+:mod:`fluidbed_jax.ib.host`) and the sphere motion:
 
 * ``"fixed"``: spheres never move; the stencils are computed once, outside the step, and carried in
   the state (no kernel evaluation inside the step);
@@ -24,7 +25,7 @@ from ..fluid.step import FluidParams, FluidState, make_fluid_stages
 from ..grid import Grid
 from .forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
 from .markers import MarkerLayout
-from .transfer import make_stencils
+from .transfer import TRANSFERS, make_stencils, resolve_transfer
 
 MOTIONS = ("fixed", "prescribed")
 
@@ -38,12 +39,15 @@ class IBScene:
     kernel: str = "roma3"
     iterations: int = 1
     motion: str = "fixed"
+    transfer: str = "xla"
 
     def __post_init__(self):
         if self.motion not in MOTIONS:
             raise ValueError(f"sphere motion {self.motion!r}; allowed: {MOTIONS}")
         if self.iterations < 1:
             raise ValueError(f"forcing iterations {self.iterations}: must be >= 1")
+        if self.transfer not in TRANSFERS:
+            raise ValueError(f"IB transfer {self.transfer!r}; allowed: {', '.join(TRANSFERS)}")
 
 
 class Spheres(eqx.Module):
@@ -104,7 +108,7 @@ def make_ib_stage(grid: Grid, dtype, scene: IBScene):
         off = marker_offsets(scene.layout, radius, h, dtype=dtype)
         X, V = marker_kinematics(pos, vel_p, omega, off)
         if stencils is None:
-            stencils = make_stencils(X, grid, scene.kernel)
+            stencils = make_stencils(X, grid, scene.kernel, resolve_transfer(scene.transfer))
         dvl = scene.layout.marker_volume(radius, h)
         vel, incr = direct_forcing(vel, stencils, V, scene.iterations, dvl / h**3, grid)
         force, torque = sphere_force_torque(incr, off, scene.n_spheres, dvl, fp.density, fp.dt)

@@ -62,6 +62,37 @@ class Stencil(eqx.Module):
         return self.interp_weight[0].shape[-1]
 
 
+class MarkerSupport(eqx.Module):
+    """Markers ``X`` ``(M, 3)`` (m) for the host transfers, which build each marker's windows and
+    weights inside the loop (:mod:`fluidbed_jax.ib.host`); read by :func:`interpolate_all` and
+    :func:`spread_all`."""
+
+    X: jnp.ndarray
+    kernel: str = eqx.field(static=True, default="roma3")
+    component: int = eqx.field(static=True, default=0)
+
+    @property
+    def width(self) -> int:
+        return _kernel(self.kernel)[1]
+
+
+TRANSFERS = ("xla", "host")
+
+
+def resolve_transfer(transfer: str) -> str:
+    """The transfer a step uses: ``"host"`` (the compiled loops of :mod:`fluidbed_jax.ib.host`) only
+    where asked for, on a CPU backend and outside a device split; ``"xla"`` otherwise."""
+    from . import host
+
+    if transfer not in TRANSFERS:
+        raise ValueError(f"IB transfer {transfer!r}; allowed: {', '.join(TRANSFERS)}")
+    if transfer == "host" and not host.HAVE_NUMBA:
+        raise ValueError("IB transfer 'host' needs numba (pip install 'fluidbed_jax[host]'), which does not load here")
+    if transfer == "xla" or active() is not None or jax.default_backend() != "cpu":
+        return "xla"
+    return "host"
+
+
 def _pad_widths(grid: Grid, width: int):
     return tuple((0, width - 1) if grid.periodic(a) else (width, width) for a in range(3))
 
@@ -94,8 +125,15 @@ def _axis_support(x, axis: int, c: int, grid: Grid, phi, width: int):
     return corner[..., 0], w, jnp.where(writable, w, jnp.zeros_like(w))
 
 
-def make_stencils(X, grid: Grid, kernel: str = "roma3") -> tuple[Stencil, Stencil, Stencil]:
-    """Stencils of markers ``X`` ``(M, 3)`` (m) for the three velocity components."""
+def make_stencils(X, grid: Grid, kernel: str = "roma3", transfer: str = "xla"):
+    """Stencils of markers ``X`` ``(M, 3)`` (m) for the three velocity components.
+
+    ``transfer="host"`` returns three :class:`MarkerSupport` instead: the host loops of
+    :mod:`fluidbed_jax.ib.host` evaluate the same windows and weights inside each transfer.
+    """
+    if transfer == "host":
+        _kernel(kernel)  # unknown names fail here, as on the XLA path
+        return tuple(MarkerSupport(X=X, kernel=kernel, component=c) for c in range(3))
     phi, width, _ = _kernel(kernel)
     out, cache = [], {}
     for c in range(3):
@@ -108,6 +146,14 @@ def make_stencils(X, grid: Grid, kernel: str = "roma3") -> tuple[Stencil, Stenci
         out.append(Stencil(corner=corner, interp_weight=tuple(s[1] for s in sup), spread_weight=tuple(s[2] for s in sup), component=c))
     # computed once: otherwise XLA:CPU rebuilds the marker positions and weights inside each transfer
     return materialised(tuple(out), out[0].corner[0, 0] >= 0)
+
+
+def component_stencil(X, grid: Grid, kernel: str, c: int) -> Stencil:
+    """The :class:`Stencil` of component ``c`` alone (the XLA reference of the host transfers)."""
+    phi, width, _ = _kernel(kernel)
+    sup = [_axis_support(X[:, a], a, c, grid, phi, width) for a in range(3)]
+    return Stencil(corner=jnp.stack([s[0] for s in sup], axis=1), interp_weight=tuple(s[1] for s in sup),
+                   spread_weight=tuple(s[2] for s in sup), component=c)
 
 
 def _outer(w):
@@ -205,7 +251,7 @@ def _weighted_windows(padded, corner, weights, W):
     return acc
 
 
-_SCATTER_DIMS = lax.ScatterDimensionNumbers(
+SCATTER_DIMS = lax.ScatterDimensionNumbers(
     update_window_dims=(1, 2, 3), inserted_window_dims=(), scatter_dims_to_operand_dims=(0, 1, 2)
 )
 
@@ -219,8 +265,36 @@ def spread(values, st: Stencil, grid: Grid, shape):
     if lay is not None:
         out = _spread_split(upd, st.corner, pshape, lay)
     else:
-        out = lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, _SCATTER_DIMS)
+        out = lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, SCATTER_DIMS)
     return _unpad(out, grid, W, shape, st.component)
+
+
+def _padded_shapes(grid: Grid, W: int):
+    return tuple(tuple(n + lo + hi for n, (lo, hi) in zip(grid.component_shape(c), _pad_widths(grid, W)))
+                 for c in range(3))
+
+
+def interpolate_all(vel, stencils, grid: Grid):
+    """The three components ``vel`` at the markers: ``(M, 3)``. With :class:`MarkerSupport` s, one host
+    loop over the markers reads all three (:mod:`fluidbed_jax.ib.host`)."""
+    if isinstance(stencils[0], MarkerSupport):
+        from . import host
+
+        st = stencils[0]
+        padded = [_pad(vel[c], grid, st.width, c) for c in range(3)]
+        return host.transfers(grid, st.kernel, _padded_shapes(grid, st.width))[0](*padded, st.X)
+    return jnp.stack([interpolate(vel[c], stencils[c], grid) for c in range(3)], axis=-1)
+
+
+def spread_all(values, stencils, grid: Grid):
+    """``values`` ``(M, 3)`` spread onto the three components (see :func:`spread`): a tuple of fields."""
+    if isinstance(stencils[0], MarkerSupport):
+        from . import host
+
+        st = stencils[0]
+        out = host.transfers(grid, st.kernel, _padded_shapes(grid, st.width))[1](values, st.X)
+        return tuple(_unpad(out[c], grid, st.width, grid.component_shape(c), c) for c in range(3))
+    return tuple(spread(values[:, c], stencils[c], grid, grid.component_shape(c)) for c in range(3))
 
 
 # Transfers on fields split over devices (fluidbed_jax.sharding). The padded field is cut into P
@@ -273,7 +347,7 @@ def _spread_split(upd, corner, pshape, lay):
         mine = (lc >= 0) & (lc < B)
         corner = corner.at[:, a].set(jnp.clip(lc, 0, B - 1))
         ext = lax.scatter_add(jnp.zeros(ext_shape, upd.dtype), corner, jnp.where(mine[:, None, None, None], upd, 0),
-                              _SCATTER_DIMS)
+                              SCATTER_DIMS)
         block = lax.slice_in_dim(ext, 0, B, axis=a)
         halo = lax.ppermute(lax.slice_in_dim(ext, B, B + W - 1, axis=a), MESH_AXIS, [(i, i + 1) for i in range(P - 1)])
         return lax.dynamic_update_slice_in_dim(block, lax.slice_in_dim(block, 0, W - 1, axis=a) + halo, 0, axis=a)

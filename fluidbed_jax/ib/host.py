@@ -1,0 +1,233 @@
+"""Immersed-boundary transfers as compiled host loops (CPU): interpolation and spreading per marker.
+
+XLA:CPU runs the windowed gather and scatter-add of :mod:`fluidbed_jax.ib.transfer` serially and
+around them builds the stencils (window corners and 1-D weights) as a separate pass through
+memory. Here one compiled loop over the markers does it all: for each marker it evaluates the
+three 1-D weight vectors in registers, then reads (interpolation) or adds into (spreading) its
+``W^3`` window of the padded field. The window corners, weights, periodic wrap, wall clipping and
+the never-written boundary faces are those of :func:`fluidbed_jax.ib.transfer.make_stencils`, so
+the two paths give the same values to round-off (``tests/test_ib_host.py``).
+
+The loops are compiled by numba and called from the traced step through ``jax.pure_callback``.
+Derivatives go through :func:`jax.custom_jvp`: the value comes from the host loop, the tangent
+from the XLA transfer (which is linear in the field and differentiable in the marker positions),
+so forward and reverse mode are exact and only a differentiated step pays for the XLA path.
+Under ``vmap`` the callback runs member by member.
+
+The loops run on one thread. They pay where a run has one core to itself (one run per core in a
+batch); on more cores XLA spreads the rest of the step over them and its own transfers win, so
+``ib.transfer = "xla"`` is the default (timings in benchmarks/RESULTS.md, "Bed-step speed").
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+try:  # numba is a dependency; a missing or broken install falls back to the XLA transfers
+    import numba
+
+    HAVE_NUMBA = True
+except Exception:  # pragma: no cover - exercised only where numba cannot load
+    numba = None
+    HAVE_NUMBA = False
+
+
+def available() -> bool:
+    """Whether the host transfers can run here: numba loads and JAX's default backend is the CPU."""
+    return HAVE_NUMBA and jax.default_backend() == "cpu"
+
+
+def _phi_source(kernel: str) -> tuple[int, str]:
+    """Width and the source of ``phi(r)`` (r in grid spacings) of a kernel, as in :mod:`.kernels`."""
+    if kernel == "roma3":
+        return 3, """
+def phi(r):
+    a = abs(r)
+    if a <= 0.5:
+        return (1.0 + math.sqrt(max(1.0 - 3.0 * a * a, 0.0))) / 3.0
+    if a <= 1.5:
+        return (5.0 - 3.0 * a - math.sqrt(max(1.0 - 3.0 * (1.0 - a) ** 2, 0.0))) / 6.0
+    return 0.0
+"""
+    if kernel == "peskin4":
+        return 4, """
+def phi(r):
+    a = abs(r)
+    if a <= 1.0:
+        return (3.0 - 2.0 * a + math.sqrt(max(1.0 + 4.0 * a - 4.0 * a * a, 0.0))) / 8.0
+    if a <= 2.0:
+        return (5.0 - 2.0 * a - math.sqrt(max(-7.0 + 12.0 * a - 4.0 * a * a, 0.0))) / 8.0
+    return 0.0
+"""
+    raise ValueError(f"kernel {kernel!r}; the host transfers know roma3 and peskin4")
+
+
+def _loops_source(W: int, roma3: bool) -> str:
+    """Source of ``support``, ``interp`` and ``spread`` for the three components, window unrolled.
+
+    Per marker and axis two supports are evaluated, the face one (the component along that axis)
+    and the cell-centre one (the two others); the weights live in scalars (registers): held in
+    small arrays, every store into a field may alias them as far as the compiler knows, and the
+    loops run about 2x slower.
+    """
+    J = range(W)
+    wi = ", ".join(f"w{j}" for j in J)
+    ws = ", ".join(f"v{j}" for j in J)
+    if roma3:
+        # unclipped window: the three roma3 weights from one square root
+        weights = """
+    r = s - first - 1.0
+    if -0.5 <= r <= 0.5:
+        q = math.sqrt(max(1.0 - 3.0 * r * r, 0.0))
+        w0, w1, w2 = (2.0 - 3.0 * r - q) / 6.0, (1.0 + q) / 3.0, (2.0 + 3.0 * r - q) / 6.0
+    else:
+        w0, w1, w2 = phi(s - first), phi(s - first - 1), phi(s - first - 2)"""
+    else:
+        weights = "".join(f"\n    w{j} = phi(s - first - {j})" for j in J)
+    src = f"""
+def support(x, h, off, n, periodic, normal):
+    s = x / h - off
+    first = int(math.floor(s - {0.5 * W - 1.0!r}))
+    if not periodic:
+        corner = min(max(first + {W}, 0), n + {W})
+        first = corner - {W}
+    else:
+        corner = first % n{weights}
+    {ws} = {wi}
+    if normal and not periodic:
+""" + "".join(f"""        if first + {j} == 0 or first + {j} == n - 1:
+            v{j} = 0.0
+""" for j in J) + f"""    return corner, {wi}, {ws}
+"""
+    axes = "xyz"
+
+    def supports(indent):
+        # for axis a: face support (f) and centre support (c), interpolation (w) and spreading (v) weights
+        out = ""
+        for a, name in enumerate(axes):
+            for kind, off, n, normal in (("f", "0.0", f"nf[{a}]", "True"), ("c", "0.5", f"nc[{a}]", "False")):
+                wn = ", ".join(f"w{name}{kind}{j}" for j in J)
+                vn = ", ".join(f"v{name}{kind}{j}" for j in J)
+                out += (f"{indent}k{name}{kind}, {wn}, {vn} = "
+                        f"support(X[m, {a}], h[{a}], {off}, {n}, periodic[{a}], {normal})\n")
+        return out
+
+    def kinds(c):
+        return ["f" if a == c else "c" for a in range(3)]
+
+    def head(signature, fields):
+        # flat views of the three padded fields and their strides, then the marker loop
+        out = f"\n\ndef {signature}:\n"
+        out += "    " + ", ".join(f"f{c}" for c in range(3)) + " = " + ", ".join(f"{f}.reshape(-1)" for f in fields) + "\n"
+        for c, f in enumerate(fields):
+            out += f"    t{c} = {f}.shape[2]\n    s{c} = {f}.shape[1] * t{c}\n"
+        return out + "    for m in range(X.shape[0]):\n" + supports("        ")
+
+    src += head("interp(pu, pv, pw, X, h, nc, nf, periodic, out)", ("pu", "pv", "pw"))
+    for c in range(3):
+        kx, ky, kz = kinds(c)
+        src += f"        p = kx{kx} * s{c} + ky{ky} * t{c} + kz{kz}\n        acc = 0.0\n"
+        for i in J:
+            for j in J:
+                row = " + ".join(f"f{c}[p + {i} * s{c} + {j} * t{c} + {k}] * wz{kz}{k}" for k in J)
+                src += f"        acc += wx{kx}{i} * wy{ky}{j} * ({row})\n"
+        src += f"        out[m, {c}] = acc\n"
+    src += head("spread(values, X, h, nc, nf, periodic, ou, ov, ow)", ("ou", "ov", "ow"))
+    for c in range(3):
+        kx, ky, kz = kinds(c)
+        src += f"        p = kx{kx} * s{c} + ky{ky} * t{c} + kz{kz}\n        val = values[m, {c}]\n"
+        for i in J:
+            for j in J:
+                src += f"        g = vx{kx}{i} * vy{ky}{j} * val\n"
+                for k in J:
+                    src += f"        f{c}[p + {i} * s{c} + {j} * t{c} + {k}] += g * vz{kz}{k}\n"
+    return src
+
+
+@functools.lru_cache(maxsize=None)
+def _kernels(kernel: str):
+    """``(interp, spread)`` compiled loops for one kernel (its width unrolled at compile time).
+
+    Floating-point contraction and reassociation are allowed (``fastmath`` without the no-NaN and
+    no-infinity flags, so a NaN in the field still reaches the marker values and the run's guards).
+    """
+    W, phi_src = _phi_source(kernel)
+    ns = {"math": math}
+    exec(compile(phi_src + _loops_source(W, kernel == "roma3"), f"<fluidbed_jax.ib.host {kernel}>", "exec"), ns)
+    jit = functools.partial(numba.njit, fastmath={"contract", "reassoc", "nsz", "arcp", "afn"}, nogil=True)
+    ns["phi"] = jit(inline="always")(ns["phi"])
+    ns["support"] = jit(inline="always")(ns["support"])
+    return jit(ns["interp"]), jit(ns["spread"])
+
+
+def _axis_params(grid):
+    """Per-axis constants: spacing, cells, faces, periodic."""
+    h = np.array(grid.spacing, np.float64)
+    nc = np.array(grid.shape, np.int64)
+    nf = np.array([grid.n_faces(a) for a in range(3)], np.int64)
+    periodic = np.array([grid.periodic(a) for a in range(3)], np.bool_)
+    return h, nc, nf, periodic
+
+
+@functools.lru_cache(maxsize=None)
+def transfers(grid, kernel: str, pshapes: tuple):
+    """``(interpolate, spread)`` of the three velocity components on padded fields of ``pshapes``.
+
+    ``interpolate(pu, pv, pw, X) -> (M, 3)`` and ``spread(values (M, 3), X) -> (pu, pv, pw)``, both
+    traceable, with :func:`jax.custom_jvp` rules through the XLA transfers (module docstring).
+    """
+    from .transfer import SCATTER_DIMS, _outer, _weighted_windows, component_stencil
+
+    interp_loop, spread_loop = _kernels(kernel)
+    params = _axis_params(grid)
+
+    def host_interp(pu, pv, pw, X):
+        X = np.asarray(X)
+        out = np.empty((X.shape[0], 3), pu.dtype)
+        interp_loop(np.asarray(pu), np.asarray(pv), np.asarray(pw), X, *params, out)
+        return out
+
+    def host_spread(values, X):
+        outs = [np.zeros(s, values.dtype) for s in pshapes]
+        spread_loop(np.asarray(values), np.asarray(X), *params, *outs)
+        return tuple(outs)
+
+    def xla_interp(pu, pv, pw, X):
+        out = []
+        for c, padded in enumerate((pu, pv, pw)):
+            st = component_stencil(X, grid, kernel, c)
+            out.append(_weighted_windows(padded, st.corner, st.interp_weight, st.width))
+        return jnp.stack(out, axis=-1)
+
+    def xla_spread(values, X):
+        out = []
+        for c, pshape in enumerate(pshapes):
+            st = component_stencil(X, grid, kernel, c)
+            upd = _outer(st.spread_weight) * values[:, c, None, None, None]
+            out.append(jax.lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, SCATTER_DIMS))
+        return tuple(out)
+
+    @jax.custom_jvp
+    def interpolate(pu, pv, pw, X):
+        shape = jax.ShapeDtypeStruct((X.shape[0], 3), pu.dtype)
+        return jax.pure_callback(host_interp, shape, pu, pv, pw, X, vmap_method="sequential")
+
+    @jax.custom_jvp
+    def spread(values, X):
+        shapes = tuple(jax.ShapeDtypeStruct(s, values.dtype) for s in pshapes)
+        return jax.pure_callback(host_spread, shapes, values, X, vmap_method="sequential")
+
+    @interpolate.defjvp
+    def _interpolate_jvp(primals, tangents):
+        return interpolate(*primals), jax.jvp(xla_interp, primals, tangents)[1]
+
+    @spread.defjvp
+    def _spread_jvp(primals, tangents):
+        return spread(*primals), jax.jvp(xla_spread, primals, tangents)[1]
+
+    return interpolate, spread

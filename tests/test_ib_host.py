@@ -1,0 +1,95 @@
+"""The host-loop IB transfers against the XLA transfers: same windows and weights, so the same values
+to float64 round-off, on every boundary kind, both kernels, markers in the ghost layers included; and
+the same derivatives (the host path differentiates through the XLA transfer)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from fluidbed_jax.grid import Grid
+from fluidbed_jax.ib import host
+from fluidbed_jax.ib.transfer import interpolate_all, make_stencils, resolve_transfer, spread_all
+
+pytestmark = pytest.mark.skipif(not host.available(), reason="host transfers need numba on a CPU backend")
+
+
+def test_host_transfer_is_chosen_only_where_asked():
+    from fluidbed_jax.ib.transfer import MarkerSupport, Stencil
+
+    X = _markers(GRIDS["bed"], 4, 0)
+    assert isinstance(make_stencils(X, GRIDS["bed"], "roma3", resolve_transfer("host"))[0], MarkerSupport)
+    assert isinstance(make_stencils(X, GRIDS["bed"], "roma3", resolve_transfer("xla"))[0], Stencil)
+    with pytest.raises(ValueError, match="allowed: xla, host"):
+        resolve_transfer("auto")
+
+BED = (("wall", "wall"), ("periodic", "periodic"), ("inflow", "outflow"))
+GRIDS = {
+    "bed": Grid((7, 6, 9), (7e-3, 6e-3, 9e-3), BED),
+    "periodic": Grid((6, 5, 8), (6e-3, 5e-3, 8e-3), (("periodic", "periodic"),) * 3),
+}
+
+
+def _markers(grid, m, seed):
+    """Markers over the whole box and half a cell beyond each face (into the ghost layers)."""
+    rng = np.random.default_rng(seed)
+    L = np.array(grid.size)
+    h = np.array(grid.spacing)
+    return jnp.asarray(rng.uniform(-0.6 * h, L + 0.6 * h, (m, 3)))
+
+
+def _fields(grid, seed):
+    rng = np.random.default_rng(seed)
+    return [jnp.asarray(rng.normal(size=grid.component_shape(c))) for c in range(3)]
+
+
+@pytest.mark.parametrize("kernel", ["roma3", "peskin4"])
+@pytest.mark.parametrize("name", sorted(GRIDS))
+def test_host_transfers_equal_xla(name, kernel):
+    grid = GRIDS[name]
+    X = _markers(grid, 300, 1)
+    vals = jnp.asarray(np.random.default_rng(2).normal(size=(300, 3)))
+    fields = _fields(grid, 3)
+    ref = make_stencils(X, grid, kernel, "xla")
+    hst = make_stencils(X, grid, kernel, "host")
+    np.testing.assert_allclose(interpolate_all(fields, hst, grid), interpolate_all(fields, ref, grid), rtol=0, atol=1e-13)
+    for c, (a, b) in enumerate(zip(spread_all(vals, ref, grid), spread_all(vals, hst, grid))):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-13)
+        # the boundary faces of the normal component are never written
+        if not grid.periodic(c):
+            np.testing.assert_array_equal(np.take(b, [0, b.shape[c] - 1], axis=c), 0.0)
+
+
+def test_host_transfer_derivatives_equal_xla():
+    """Reverse mode in the field and the marker positions, and forward mode, through both paths."""
+    grid = GRIDS["bed"]
+    X = _markers(grid, 120, 4)
+    fields = _fields(grid, 5)
+    w = jnp.asarray(np.random.default_rng(6).normal(size=grid.component_shape(2)))
+
+    def loss(fields, X, transfer):
+        st = make_stencils(X, grid, "roma3", transfer)
+        U = interpolate_all(fields, st, grid)
+        f = spread_all(jnp.cos(U), st, grid)
+        return jnp.sum(jnp.sin(U)) + jnp.sum(w * f[2]) + jnp.sum(f[0] ** 2)
+
+    ga = jax.grad(loss, argnums=(0, 1))(fields, X, "xla")
+    gb = jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(fields, X, "host")
+    for a, b in zip(jax.tree_util.tree_leaves(ga), jax.tree_util.tree_leaves(gb)):
+        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-9)
+    dX = jnp.asarray(np.random.default_rng(7).normal(size=X.shape)) * 1e-4
+    ta = jax.jvp(lambda X: loss(fields, X, "xla"), (X,), (dX,))[1]
+    tb = jax.jvp(lambda X: loss(fields, X, "host"), (X,), (dX,))[1]
+    np.testing.assert_allclose(tb, ta, rtol=1e-10)
+
+
+def test_host_transfers_vmap():
+    grid = GRIDS["bed"]
+    X = jnp.stack([_markers(grid, 50, s) for s in range(3)])
+    fields = [jnp.stack([_fields(grid, s)[c] for s in range(3)]) for c in range(3)]
+
+    def one(fields, X, transfer):
+        return interpolate_all(fields, make_stencils(X, grid, "roma3", transfer), grid)
+
+    np.testing.assert_allclose(jax.vmap(lambda f, X: one(f, X, "host"))(fields, X),
+                               jax.vmap(lambda f, X: one(f, X, "xla"))(fields, X), rtol=0, atol=1e-13)
