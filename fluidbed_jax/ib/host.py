@@ -14,15 +14,17 @@ from the XLA transfer (which is linear in the field and differentiable in the ma
 so forward and reverse mode are exact and only a differentiated step pays for the XLA path.
 Under ``vmap`` the callback runs member by member.
 
-The loops run on one thread. They pay where a run has one core to itself (one run per core in a
-batch); on more cores XLA spreads the rest of the step over them and its own transfers win, so
-``ib.transfer = "xla"`` is the default (timings in benchmarks/RESULTS.md, "Bed-step speed").
+Interpolation runs its markers on all threads (numba's thread count, at most the cores this process
+may run on: ``NUMBA_NUM_THREADS`` or ``taskset`` set it); spreading gives each thread a contiguous
+share of the markers and its own copy of the fields, summed in a fixed order, so results are
+reproducible for a given thread count and differ at round-off between counts.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -120,15 +122,16 @@ def support(x, h, off, n, periodic, normal):
     def kinds(c):
         return ["f" if a == c else "c" for a in range(3)]
 
-    def head(signature, fields):
+    def head(signature, fields, loop):
         # flat views of the three padded fields and their strides, then the marker loop
         out = f"\n\ndef {signature}:\n"
         out += "    " + ", ".join(f"f{c}" for c in range(3)) + " = " + ", ".join(f"{f}.reshape(-1)" for f in fields) + "\n"
         for c, f in enumerate(fields):
             out += f"    t{c} = {f}.shape[2]\n    s{c} = {f}.shape[1] * t{c}\n"
-        return out + "    for m in range(X.shape[0]):\n" + supports("        ")
+        return out + f"    for m in {loop}:\n" + supports("        ")
 
-    src += head("interp(pu, pv, pw, X, h, nc, nf, periodic, out)", ("pu", "pv", "pw"))
+    # markers are independent in interpolation: prange (a plain range where compiled serially)
+    src += head("interp(pu, pv, pw, X, h, nc, nf, periodic, out)", ("pu", "pv", "pw"), "prange(X.shape[0])")
     for c in range(3):
         kx, ky, kz = kinds(c)
         src += f"        p = kx{kx} * s{c} + ky{ky} * t{c} + kz{kz}\n        acc = 0.0\n"
@@ -137,7 +140,8 @@ def support(x, h, off, n, periodic, normal):
                 row = " + ".join(f"f{c}[p + {i} * s{c} + {j} * t{c} + {k}] * wz{kz}{k}" for k in J)
                 src += f"        acc += wx{kx}{i} * wy{ky}{j} * ({row})\n"
         src += f"        out[m, {c}] = acc\n"
-    src += head("spread(values, X, h, nc, nf, periodic, ou, ov, ow)", ("ou", "ov", "ow"))
+    # spreading adds into shared points: markers lo..hi-1 into one set of fields (one thread's share)
+    src += head("spread_range(values, X, lo, hi, h, nc, nf, periodic, ou, ov, ow)", ("ou", "ov", "ow"), "range(lo, hi)")
     for c in range(3):
         kx, ky, kz = kinds(c)
         src += f"        p = kx{kx} * s{c} + ky{ky} * t{c} + kz{kz}\n        val = values[m, {c}]\n"
@@ -149,20 +153,64 @@ def support(x, h, off, n, periodic, normal):
     return src
 
 
+_SPREAD_DRIVER = """
+def spread(values, X, h, nc, nf, periodic, ou, ov, ow, su, sv, sw):
+    # ou, ov, ow zeroed; su, sv, sw (T - 1, *field shape) zeroed: thread 0 adds markers [0, M / T) into
+    # the fields, thread t > 0 markers [t M / T, (t + 1) M / T) into its copy; the copies are then
+    # added in a fixed order (and zeroed for the next call), so the result does not depend on scheduling
+    T = su.shape[0] + 1
+    M = X.shape[0]
+    for t in prange(T):
+        lo, hi = t * M // T, (t + 1) * M // T
+        if t == 0:
+            spread_range(values, X, lo, hi, h, nc, nf, periodic, ou, ov, ow)
+        else:
+            spread_range(values, X, lo, hi, h, nc, nf, periodic, su[t - 1], sv[t - 1], sw[t - 1])
+    add_copies(ou, su)
+    add_copies(ov, sv)
+    add_copies(ow, sw)
+
+
+def add_copies(out, scratch):
+    f = out.reshape(-1)
+    g = scratch.reshape(scratch.shape[0], -1)
+    for i in prange(f.shape[0]):
+        acc = f[i]
+        for t in range(g.shape[0]):
+            acc += g[t, i]
+            g[t, i] = 0.0
+        f[i] = acc
+"""
+
+
+def threads() -> int:
+    """Threads the host loops use: numba's count, at most the cores this process may run on."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - platforms without affinity masks
+        cores = os.cpu_count() or 1
+    return max(1, min(numba.config.NUMBA_NUM_THREADS, cores))
+
+
 @functools.lru_cache(maxsize=None)
 def _kernels(kernel: str):
-    """``(interp, spread)`` compiled loops for one kernel (its width unrolled at compile time).
+    """``(interp, spread_range, spread)`` compiled loops for one kernel (its width unrolled at
+    compile time): interpolation over all markers (threaded), the serial spread of a range of
+    markers, and the threaded spread into per-thread copies.
 
     Floating-point contraction and reassociation are allowed (``fastmath`` without the no-NaN and
     no-infinity flags, so a NaN in the field still reaches the marker values and the run's guards).
     """
     W, phi_src = _phi_source(kernel)
-    ns = {"math": math}
-    exec(compile(phi_src + _loops_source(W, kernel == "roma3"), f"<fluidbed_jax.ib.host {kernel}>", "exec"), ns)
+    ns = {"math": math, "prange": numba.prange}
+    src = phi_src + _loops_source(W, kernel == "roma3") + _SPREAD_DRIVER
+    exec(compile(src, f"<fluidbed_jax.ib.host {kernel}>", "exec"), ns)
     jit = functools.partial(numba.njit, fastmath={"contract", "reassoc", "nsz", "arcp", "afn"}, nogil=True)
     ns["phi"] = jit(inline="always")(ns["phi"])
     ns["support"] = jit(inline="always")(ns["support"])
-    return jit(ns["interp"]), jit(ns["spread"])
+    ns["spread_range"] = jit(ns["spread_range"])
+    ns["add_copies"] = jit(parallel=True)(ns["add_copies"])
+    return jit(parallel=True)(ns["interp"]), ns["spread_range"], jit(parallel=True)(ns["spread"])
 
 
 def _axis_params(grid):
@@ -183,18 +231,30 @@ def transfers(grid, kernel: str, pshapes: tuple):
     """
     from .transfer import SCATTER_DIMS, _outer, _weighted_windows, component_stencil
 
-    interp_loop, spread_loop = _kernels(kernel)
+    interp_loop, spread_range, spread_loop = _kernels(kernel)
     params = _axis_params(grid)
 
     def host_interp(pu, pv, pw, X):
         X = np.asarray(X)
         out = np.empty((X.shape[0], 3), pu.dtype)
+        numba.set_num_threads(threads())
         interp_loop(np.asarray(pu), np.asarray(pv), np.asarray(pw), X, *params, out)
         return out
 
+    scratch = {}  # per-thread copies of the fields, kept zeroed between calls
+
     def host_spread(values, X):
+        values, X = np.asarray(values), np.asarray(X)
         outs = [np.zeros(s, values.dtype) for s in pshapes]
-        spread_loop(np.asarray(values), np.asarray(X), *params, *outs)
+        T = threads()
+        if T == 1:
+            spread_range(values, X, 0, X.shape[0], *params, *outs)
+            return tuple(outs)
+        key = (T, values.dtype.str)
+        if key not in scratch:
+            scratch[key] = [np.zeros((T - 1,) + s, values.dtype) for s in pshapes]
+        numba.set_num_threads(T)
+        spread_loop(values, X, *params, *outs, *scratch[key])
         return tuple(outs)
 
     def xla_interp(pu, pv, pw, X):
