@@ -290,9 +290,10 @@ def state_from_arrays(arrays: dict, template, added: tuple = ()):
 
 # keys a restart may change: the run's length and output, its time step (the clock goes on from the
 # checkpoint's time: _clock_origin), and a particle sieve below the outflow (it adds walls for the
-# spheres with empty contact histories, _add_sieve_walls) or its height (spheres above it are refused)
+# spheres with empty contact histories, _add_sieve_walls) or its height (spheres above it are refused),
+# and the IB transfers' implementation (the same values to round-off)
 _RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("run", "devices"), ("run", "shard_axis"),
-                      ("run", "dt"), ("particles", "top_sieve"), ("particles", "sieve_gap")}
+                      ("run", "dt"), ("particles", "top_sieve"), ("particles", "sieve_gap"), ("ib", "transfer")}
 
 
 def _clock_origin(cfg: Config, stored: dict, attrs: dict, state) -> tuple[float, float | None]:
