@@ -93,3 +93,17 @@ def test_host_transfers_vmap():
 
     np.testing.assert_allclose(jax.vmap(lambda f, X: one(f, X, "host"))(fields, X),
                                jax.vmap(lambda f, X: one(f, X, "xla"))(fields, X), rtol=0, atol=1e-13)
+
+
+def test_direct_forcing_host_equals_xla():
+    """Multidirect forcing (three passes) on all three components: the host branch of
+    ``direct_forcing`` (components at once) against the XLA branch (component by component)."""
+    from fluidbed_jax.ib.forcing import direct_forcing
+
+    grid = GRIDS["bed"]
+    X = _markers(grid, 200, 8)
+    target = jnp.asarray(np.random.default_rng(9).normal(size=(200, 3)))
+    fields = tuple(_fields(grid, 10))
+    out = [direct_forcing(fields, make_stencils(X, grid, "roma3", t), target, 3, 0.3, grid) for t in ("xla", "host")]
+    for a, b in zip(jax.tree_util.tree_leaves(out[0]), jax.tree_util.tree_leaves(out[1])):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
