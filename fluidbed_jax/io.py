@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 from pathlib import Path
 
 import h5netcdf
@@ -42,7 +43,6 @@ def _locked(exc: OSError) -> bool:
 def _open_append(path, opener=None):
     """``h5netcdf.File(path, "a")`` (or ``opener(path, "a")``), waiting up to :data:`APPEND_WAIT_S`
     while another process holds the file's lock (a warning names the wait)."""
-    import time
     import warnings
 
     opener = opener or h5netcdf.File
@@ -333,15 +333,25 @@ def copy_run_file(src: Path, dst: Path) -> None:
     shutil.copyfile(src, dst)
 
 
-def open_run(path) -> xr.Dataset:
-    """Reopen a (finished or interrupted) run as an ``xarray.Dataset`` (lazy)."""
+def open_run(path, wait_s: float = 60.0) -> xr.Dataset:
+    """Reopen a (finished, interrupted or running) run as an ``xarray.Dataset`` (lazy).
+
+    A run in progress locks its file while it writes a chunk; the open waits up to ``wait_s``
+    seconds for that write to end."""
     path = Path(path)
     if not path.is_file():
         raise RunFileError(f"run file {str(path)!r}: not found")
-    try:
-        ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
-    except (OSError, ValueError) as exc:
-        raise RunFileError(f"run file {str(path)!r}: cannot be read as a fluidbed run ({exc})") from None
+    # a run in progress holds the file's lock while it writes a chunk: wait for it (up to wait_s)
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
+            break
+        except (OSError, ValueError) as exc:
+            if isinstance(exc, OSError) and _locked(exc) and time.monotonic() < deadline:
+                time.sleep(0.5)
+                continue
+            raise RunFileError(f"run file {str(path)!r}: cannot be read as a fluidbed run ({exc})") from None
     if "config" not in ds.attrs:
         ds.close()
         raise RunFileError(f"run file {str(path)!r}: not a fluidbed run file (no stored config)")

@@ -152,3 +152,29 @@ def test_write_waits_for_a_reader_holding_the_lock(tmp_path):
     reader.wait()
     with h5netcdf.File(path, "r") as f:
         assert float(f.variables["cfl"][0]) == 0.25 and int(f.variables["diag_step"][0]) == 7
+
+
+def test_open_run_waits_for_a_writer(tmp_path):
+    """``open_run`` of a file a running run is writing (it holds HDF5's lock) waits for the write to
+    end instead of failing; past its wait it fails with the run-file message."""
+    import subprocess
+    import sys
+    import time
+
+    import h5netcdf
+
+    from fluidbed_jax import io as fio
+
+    path = tmp_path / "w.h5"
+    with h5netcdf.File(path, "w") as f:
+        f.attrs["config"] = "{}"
+    writer = subprocess.Popen([sys.executable, "-c", f"import h5py, time; f = h5py.File({str(path)!r}, 'a'); "
+                               "print('open', flush=True); time.sleep(2.0)"], stdout=subprocess.PIPE, text=True)
+    assert writer.stdout.readline().strip() == "open"
+    with pytest.raises(fio.RunFileError, match="cannot be read"):
+        fio.open_run(path, wait_s=0.3)
+    t0 = time.monotonic()
+    with fio.open_run(path) as ds:
+        assert ds.attrs["config"] == "{}"
+    assert time.monotonic() - t0 > 0.3
+    writer.wait()
