@@ -107,3 +107,25 @@ def test_direct_forcing_host_equals_xla():
     out = [direct_forcing(fields, make_stencils(X, grid, "roma3", t), target, 3, 0.3, grid) for t in ("xla", "host")]
     for a, b in zip(jax.tree_util.tree_leaves(out[0]), jax.tree_util.tree_leaves(out[1])):
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-12)
+
+
+def test_host_spread_does_not_depend_on_the_thread_count():
+    """Alternate slabs are spread in parallel: one thread and all threads give the same bits."""
+    import numba
+
+    grid = Grid((24, 6, 9), (24e-3, 6e-3, 9e-3), BED)
+    X = np.asarray(_markers(grid, 3000, 11))
+    vals = np.random.default_rng(12).normal(size=(3000, 3))
+    _, spread = host._kernels("roma3")
+    pshapes = [tuple(n + (2 if grid.periodic(a) else 6) for a, n in enumerate(grid.component_shape(c))) for c in range(3)]
+    T = host.threads()
+    out = {}
+    try:
+        for threads in (1, T):
+            numba.set_num_threads(threads)
+            out[threads] = [np.zeros(s) for s in pshapes]
+            spread(vals, X, *host._axis_params(grid), 6, *out[threads])
+    finally:
+        numba.set_num_threads(T)
+    for a, b in zip(out[1], out[T]):
+        np.testing.assert_array_equal(a, b)

@@ -15,9 +15,9 @@ so forward and reverse mode are exact and only a differentiated step pays for th
 Under ``vmap`` the callback runs member by member.
 
 Interpolation runs its markers on all threads (numba's thread count, at most the cores this process
-may run on: ``NUMBA_NUM_THREADS`` or ``taskset`` set it); spreading gives each thread a contiguous
-share of the markers and its own copy of the fields, summed in a fixed order, so results are
-reproducible for a given thread count and differ at round-off between counts.
+may run on: ``NUMBA_NUM_THREADS`` or ``taskset`` set it); spreading bins the markers into slabs along
+x and spreads alternate slabs in parallel, whose windows never overlap, so every point receives its
+additions in the same order for any number of threads: the results do not depend on it.
 """
 
 from __future__ import annotations
@@ -140,8 +140,9 @@ def support(x, h, off, n, periodic, normal):
                 row = " + ".join(f"f{c}[p + {i} * s{c} + {j} * t{c} + {k}] * wz{kz}{k}" for k in J)
                 src += f"        acc += wx{kx}{i} * wy{ky}{j} * ({row})\n"
         src += f"        out[m, {c}] = acc\n"
-    # spreading adds into shared points: markers lo..hi-1 into one set of fields (one thread's share)
-    src += head("spread_range(values, X, lo, hi, h, nc, nf, periodic, ou, ov, ow)", ("ou", "ov", "ow"), "range(lo, hi)")
+    # spreading adds into shared points: markers perm[lo:hi] (one slab of the box, one thread's share)
+    src += head("spread_list(values, X, perm, lo, hi, h, nc, nf, periodic, ou, ov, ow)", ("ou", "ov", "ow"),
+                "perm[lo:hi]")
     for c in range(3):
         kx, ky, kz = kinds(c)
         src += f"        p = kx{kx} * s{c} + ky{ky} * t{c} + kz{kz}\n        val = values[m, {c}]\n"
@@ -154,32 +155,38 @@ def support(x, h, off, n, periodic, normal):
 
 
 _SPREAD_DRIVER = """
-def spread(values, X, h, nc, nf, periodic, ou, ov, ow, su, sv, sw):
-    # ou, ov, ow zeroed; su, sv, sw (T - 1, *field shape) zeroed: thread 0 adds markers [0, M / T) into
-    # the fields, thread t > 0 markers [t M / T, (t + 1) M / T) into its copy; the copies are then
-    # added in a fixed order (and zeroed for the next call), so the result does not depend on scheduling
-    T = su.shape[0] + 1
+def spread(values, X, h, nc, nf, periodic, B, ou, ov, ow):
+    # markers binned into slabs of B cells along x (by the cell holding them) and spread slab by slab:
+    # first the even slabs in parallel, then the odd ones; with B >= 2 W the windows of two slabs of
+    # one colour never share a point. On a periodic x axis the last slab, which wraps onto the first,
+    # goes alone at the end. Every point receives its additions in the same order for any number of
+    # threads: slab by slab, markers in their order within a slab.
     M = X.shape[0]
-    for t in prange(T):
-        lo, hi = t * M // T, (t + 1) * M // T
-        if t == 0:
-            spread_range(values, X, lo, hi, h, nc, nf, periodic, ou, ov, ow)
-        else:
-            spread_range(values, X, lo, hi, h, nc, nf, periodic, su[t - 1], sv[t - 1], sw[t - 1])
-    add_copies(ou, su)
-    add_copies(ov, sv)
-    add_copies(ow, sw)
-
-
-def add_copies(out, scratch):
-    f = out.reshape(-1)
-    g = scratch.reshape(scratch.shape[0], -1)
-    for i in prange(f.shape[0]):
-        acc = f[i]
-        for t in range(g.shape[0]):
-            acc += g[t, i]
-            g[t, i] = 0.0
-        f[i] = acc
+    S = max(1, nc[0] // B)
+    slab = np.empty(M, np.int64)
+    count = np.zeros(S + 1, np.int64)
+    for m in range(M):
+        i = int(math.floor(X[m, 0] / h[0]))
+        # the cell holding the marker (periodic: wrapped; bounded: markers beyond a face to its cell)
+        i = i % nc[0] if periodic[0] else min(max(i, 0), nc[0] - 1)
+        k = i // B
+        k = min(k, S - 1)
+        slab[m] = k
+        count[k + 1] += 1
+    for k in range(S):
+        count[k + 1] += count[k]
+    fill = count[:S].copy()
+    perm = np.empty(M, np.int64)
+    for m in range(M):
+        perm[fill[slab[m]]] = m
+        fill[slab[m]] += 1
+    last = S - 1 if (periodic[0] and S > 1) else S
+    for colour in range(2):
+        for q in prange((last - colour + 1) // 2):
+            k = 2 * q + colour
+            spread_list(values, X, perm, count[k], count[k + 1], h, nc, nf, periodic, ou, ov, ow)
+    if last < S:
+        spread_list(values, X, perm, count[last], count[S], h, nc, nf, periodic, ou, ov, ow)
 """
 
 
@@ -194,23 +201,21 @@ def threads() -> int:
 
 @functools.lru_cache(maxsize=None)
 def _kernels(kernel: str):
-    """``(interp, spread_range, spread)`` compiled loops for one kernel (its width unrolled at
-    compile time): interpolation over all markers (threaded), the serial spread of a range of
-    markers, and the threaded spread into per-thread copies.
+    """``(interp, spread)`` compiled loops for one kernel (its width unrolled at compile time):
+    interpolation over all markers and spreading slab by slab, both threaded.
 
     Floating-point contraction and reassociation are allowed (``fastmath`` without the no-NaN and
     no-infinity flags, so a NaN in the field still reaches the marker values and the run's guards).
     """
     W, phi_src = _phi_source(kernel)
-    ns = {"math": math, "prange": numba.prange}
+    ns = {"math": math, "np": np, "prange": numba.prange}
     src = phi_src + _loops_source(W, kernel == "roma3") + _SPREAD_DRIVER
     exec(compile(src, f"<fluidbed_jax.ib.host {kernel}>", "exec"), ns)
     jit = functools.partial(numba.njit, fastmath={"contract", "reassoc", "nsz", "arcp", "afn"}, nogil=True)
     ns["phi"] = jit(inline="always")(ns["phi"])
     ns["support"] = jit(inline="always")(ns["support"])
-    ns["spread_range"] = jit(ns["spread_range"])
-    ns["add_copies"] = jit(parallel=True)(ns["add_copies"])
-    return jit(parallel=True)(ns["interp"]), ns["spread_range"], jit(parallel=True)(ns["spread"])
+    ns["spread_list"] = jit(ns["spread_list"])
+    return jit(parallel=True)(ns["interp"]), jit(parallel=True)(ns["spread"])
 
 
 def _axis_params(grid):
@@ -231,8 +236,9 @@ def transfers(grid, kernel: str, pshapes: tuple):
     """
     from .transfer import SCATTER_DIMS, _outer, _weighted_windows, component_stencil
 
-    interp_loop, spread_range, spread_loop = _kernels(kernel)
+    interp_loop, spread_loop = _kernels(kernel)
     params = _axis_params(grid)
+    slab = 2 * _phi_source(kernel)[0]  # cells per slab of the spread: windows of slabs k and k + 2 are apart
 
     def host_interp(pu, pv, pw, X):
         X = np.asarray(X)
@@ -241,20 +247,10 @@ def transfers(grid, kernel: str, pshapes: tuple):
         interp_loop(np.asarray(pu), np.asarray(pv), np.asarray(pw), X, *params, out)
         return out
 
-    scratch = {}  # per-thread copies of the fields, kept zeroed between calls
-
     def host_spread(values, X):
-        values, X = np.asarray(values), np.asarray(X)
         outs = [np.zeros(s, values.dtype) for s in pshapes]
-        T = threads()
-        if T == 1:
-            spread_range(values, X, 0, X.shape[0], *params, *outs)
-            return tuple(outs)
-        key = (T, values.dtype.str)
-        if key not in scratch:
-            scratch[key] = [np.zeros((T - 1,) + s, values.dtype) for s in pshapes]
-        numba.set_num_threads(T)
-        spread_loop(values, X, *params, *outs, *scratch[key])
+        numba.set_num_threads(threads())
+        spread_loop(np.asarray(values), np.asarray(X), *params, slab, *outs)
         return tuple(outs)
 
     def xla_interp(pu, pv, pw, X):
