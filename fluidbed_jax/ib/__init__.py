@@ -17,6 +17,9 @@ from .step import Spheres as Spheres
 from .step import init_ib_state as init_ib_state
 from .step import make_ib_step as make_ib_step
 from .transfer import Stencil as Stencil
+from .transfer import MarkerSupport as MarkerSupport
 from .transfer import interpolate as interpolate
+from .transfer import interpolate_all as interpolate_all
 from .transfer import make_stencils as make_stencils
 from .transfer import spread as spread
+from .transfer import spread_all as spread_all

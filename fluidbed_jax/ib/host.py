@@ -12,7 +12,8 @@ The loops are compiled by numba and called from the traced step through ``jax.pu
 Derivatives go through :func:`jax.custom_jvp`: the value comes from the host loop, the tangent
 from the XLA transfer (which is linear in the field and differentiable in the marker positions),
 so forward and reverse mode are exact and only a differentiated step pays for the XLA path.
-Under ``vmap`` the callback runs member by member.
+Under ``vmap`` the callback runs member by member. On a device split (``run.devices`` > 1) or a
+non-CPU backend the step uses the XLA transfers whatever ``ib.transfer`` says.
 
 Interpolation runs its markers on all threads (numba's thread count, at most the cores this process
 may run on: ``NUMBA_NUM_THREADS`` or ``taskset`` set it); spreading bins the markers into slabs along
@@ -30,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-try:  # numba is a dependency; a missing or broken install falls back to the XLA transfers
+try:  # numba is optional (the [host] extra); without it the config refuses ib.transfer = "host"
     import numba
 
     HAVE_NUMBA = True
