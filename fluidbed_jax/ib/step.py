@@ -2,7 +2,8 @@
 
 Static choices (:class:`IBScene`): number of spheres, marker layout, kernel, forcing iterations, the
 transfer implementation (XLA's windowed gather and scatter, or on a CPU the host loops of
-:mod:`fluidbed_jax.ib.host`) and the sphere motion:
+:mod:`fluidbed_jax.ib.host`, for spheres that move: fixed spheres keep their precomputed XLA
+stencils) and the sphere motion:
 
 * ``"fixed"``: spheres never move; the stencils are computed once, outside the step, and carried in
   the state (no kernel evaluation inside the step);
