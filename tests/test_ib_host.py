@@ -129,3 +129,31 @@ def test_host_spread_does_not_depend_on_the_thread_count():
         numba.set_num_threads(T)
     for a, b in zip(out[1], out[T]):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow
+def test_bed_run_restarted_with_host_transfers(tmp_path):
+    """A 12-sphere bed run 20 steps with the XLA transfers equals, to float64 round-off, the same
+    run stopped at step 10 and continued with ``ib.transfer = "host"`` (a restart may change it)."""
+    import fluidbed_jax as fb
+    from fluidbed_jax.io import read_checkpoint
+
+    bc = {"x_lo": "wall", "x_hi": "wall", "y_lo": "wall", "y_hi": "wall", "z_lo": "inflow", "z_hi": "outflow",
+          "inflow_velocity": 0.5}
+    cfg = fb.load_config({
+        "run": {"name": "h", "steps": 20, "dt": 1e-5, "chunk": 10, "snapshot_every": 2, "precision": "float64"},
+        "domain": {"size": [0.004, 0.003, 0.008], "cells": [24, 18, 48]}, "boundary": bc,
+        "particles": {"count": 12, "region": [0, 0, 0, 0.004, 0.003, 0.004]},
+    })
+    fb.run(cfg, tmp_path / "xla.h5")
+    fb.run(cfg.replace({"run.steps": 10}), tmp_path / "mixed.h5")
+    fb.run(cfg.replace({"ib.transfer": "host"}), restart=tmp_path / "mixed.h5")
+    a, _ = read_checkpoint(tmp_path / "xla.h5")
+    b, _ = read_checkpoint(tmp_path / "mixed.h5")
+    assert set(a) == set(b) and int(b["fluid_step"]) == 20
+    for k in a:
+        if np.issubdtype(a[k].dtype, np.floating):
+            scale = max(float(np.max(np.abs(a[k]))), 1e-30)
+            np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-9 * scale, err_msg=k)
+        else:
+            np.testing.assert_array_equal(b[k], a[k], err_msg=k)
