@@ -345,8 +345,18 @@ def porosity_exact(positions, radius, grid: Grid, *, stencil: int | None = None,
 
 
 def _gaussian_weights_1d(x, h, n, periodic, width, half):
-    """Cell integrals of a normalised 1-D Gaussian centred at ``x`` over cells ``i0-half..i0+half``."""
+    """Cell integrals of a normalised 1-D Gaussian centred at ``x`` over cells ``i0-half..i0+half``.
+
+    On a bounded axis of fewer than ``2 half + 1`` cells the stencil is the axis's ``n`` cells
+    themselves, those beyond ``i0 +- half`` weighted 0: the same weights without the entries that
+    fall outside the grid (on the paper's bed, 2 cells across, 7 entries per axis would be 2)."""
     i0 = jnp.floor(x / h).astype(jnp.int32)
+    if not periodic and 2 * half + 1 >= n:
+        idx = jnp.arange(n)
+        edges = jnp.arange(n + 1) * h
+        cdf = 0.5 * jax.scipy.special.erf((edges - x) / (jnp.sqrt(2.0) * width))
+        w = jnp.where(jnp.abs(idx - i0) <= half, jnp.diff(cdf), 0.0)
+        return idx, w / jnp.sum(w)
     k = jnp.arange(-half, half + 2)
     edges = (i0 + k) * h
     cdf = 0.5 * jax.scipy.special.erf((edges - x) / (jnp.sqrt(2.0) * width))
