@@ -64,12 +64,11 @@ class Stencil(eqx.Module):
 
 class MarkerSupport(eqx.Module):
     """Markers ``X`` ``(M, 3)`` (m) for the host transfers, which build each marker's windows and
-    weights inside the loop (:mod:`fluidbed_jax.ib.host`); read by :func:`interpolate_all` and
-    :func:`spread_all`."""
+    weights inside the loop for all three components (:mod:`fluidbed_jax.ib.host`); read by
+    :func:`interpolate_all` and :func:`spread_all`."""
 
     X: jnp.ndarray
     kernel: str = eqx.field(static=True, default="roma3")
-    component: int = eqx.field(static=True, default=0)
 
     @property
     def width(self) -> int:
@@ -128,12 +127,12 @@ def _axis_support(x, axis: int, c: int, grid: Grid, phi, width: int):
 def make_stencils(X, grid: Grid, kernel: str = "roma3", transfer: str = "xla"):
     """Stencils of markers ``X`` ``(M, 3)`` (m) for the three velocity components.
 
-    ``transfer="host"`` returns three :class:`MarkerSupport` instead: the host loops of
-    :mod:`fluidbed_jax.ib.host` evaluate the same windows and weights inside each transfer.
+    ``transfer="host"`` returns one :class:`MarkerSupport` in the three places instead: the host
+    loops of :mod:`fluidbed_jax.ib.host` evaluate the same windows and weights inside each transfer.
     """
     if transfer == "host":
         _kernel(kernel)  # unknown names fail here, as on the XLA path
-        return tuple(MarkerSupport(X=X, kernel=kernel, component=c) for c in range(3))
+        return (MarkerSupport(X=X, kernel=kernel),) * 3
     phi, width, _ = _kernel(kernel)
     out, cache = [], {}
     for c in range(3):
