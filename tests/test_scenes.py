@@ -189,7 +189,7 @@ def test_restart_may_add_the_sieve(tmp_path):
     with fb.open_run(tmp_path / "r2.h5") as ds:
         prev = json.loads(ds.attrs["previous_configs"])
     assert [c["run"]["steps"] for c in prev] == [10, 20] and not prev[0]["particles"]["top_sieve"]
-    with pytest.raises(fb.RunFileError, match=r"fluid.viscosity = 2e-05 in the config.*only particles.sieve_gap, particles.top_sieve"):
+    with pytest.raises(fb.RunFileError, match=r"fluid.viscosity = 2e-05 in the config.*only ib.transfer, particles.sieve_gap, particles.top_sieve"):
         fb.run(cfg.replace({"run.steps": 20, "fluid.viscosity": 2e-5}), restart=tmp_path / "r.h5", out=tmp_path / "r3.h5")
 
 
