@@ -37,6 +37,7 @@ VARIANTS = {
     "gauss": {"cfd_dem.mapping": "gaussian", "cfd_dem.smoothing_length": 0.0015},
     "scale1.21": {"cfd_dem.drag_scale": 1.21},  # 1 / the Eq. 1 ratio of the moving suspension at d/8
     "scale1.49": {"cfd_dem.drag_scale": 1.49},  # 1 / the paper's 0.67
+    "scale2.02": {"cfd_dem.drag_scale": 2.02},  # 1 / the d/6.5 DNS's own Eq. 1 ratio (Beetstra 0.496)
 }
 
 

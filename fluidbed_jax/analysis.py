@@ -271,9 +271,10 @@ def snapshot_dataset(recs, times, closures, filters, cfg, **attrs) -> xr.Dataset
     return out
 
 
-def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None, filters=FILTERS,
+def analyze(run_path, *, t_start=0.0, t_end=None, every=1, cell_diameters=3.0, closures=None, filters=FILTERS,
             solid_method="subsample") -> tuple[xr.Dataset, dict]:
-    """Analyze the snapshots of a bed run with ``time >= t_start`` (every ``every``-th).
+    """Analyze the snapshots of a bed run with ``t_start <= time <= t_end`` (every ``every``-th;
+    ``t_end = None``: to the run's end). The bed statistics cover the same window.
 
     Returns ``(dataset, summary)``: the per-(time, particle) dataset and the summary dict.
     """
@@ -286,10 +287,12 @@ def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None
     if "particle_force" not in ds or "u" not in ds:
         raise RunFileError(f"run file {str(run_path)!r}: not a fluidized-bed run (needs fields and particle forces)")
     cfg = load_config(run_config(ds))
-    times = np.flatnonzero(ds["time"].values >= t_start)[::every]
+    t = ds["time"].values
+    times = np.flatnonzero((t >= t_start) & (t <= (np.inf if t_end is None else t_end)))[::every]
     times = [i for i in times if ds["step"].values[i] > 0]  # the initial state has no force yet
     if not times:
-        raise RunFileError(f"run file {str(run_path)!r}: no snapshot after t = {t_start} s with a computed force")
+        window = f"in {t_start} <= t <= {t_end} s" if t_end is not None else f"after t = {t_start} s"
+        raise RunFileError(f"run file {str(run_path)!r}: no snapshot {window} with a computed force")
     recs = []
     for i in times:
         snap = ds.isel(time=i)
@@ -303,7 +306,7 @@ def analyze(run_path, *, t_start=0.0, every=1, cell_diameters=3.0, closures=None
                            cell_diameters=cell_diameters)
     ds.close()
     summary = summarize(out)
-    summary["bed"] = bed_statistics(run_path, t_start=t_start)
+    summary["bed"] = bed_statistics(run_path, t_start=t_start, t_end=t_end)
     return out, summary
 
 

@@ -277,12 +277,13 @@ def _cmd_analyze(args) -> int:
     out = Path(args.out) if args.out else Path(args.run).with_name(Path(args.run).stem + "_analysis.nc")
     if out.exists() and not args.overwrite:
         return _fail(f"output {str(out)!r} exists: choose another --out or pass --overwrite")
-    if args.every < 1 or args.cell_diameters <= 0 or args.t_start < 0:
-        return _fail("--every must be >= 1, --cell-diameters > 0 and --t-start >= 0")
+    if args.every < 1 or args.cell_diameters <= 0 or args.t_start < 0 or (args.t_end is not None and args.t_end < args.t_start):
+        return _fail("--every must be >= 1, --cell-diameters > 0, --t-start >= 0 and --t-end >= --t-start")
     try:
         if _is_cfd_dem_run(args.run):
             return _bed_only(args)
-        ds, summary = analyze(args.run, t_start=args.t_start, every=args.every, cell_diameters=args.cell_diameters)
+        ds, summary = analyze(args.run, t_start=args.t_start, t_end=args.t_end, every=args.every,
+                              cell_diameters=args.cell_diameters)
     except RunFileError as exc:
         return _fail(str(exc))
     tmp = out.with_name(out.name + ".partial")
@@ -356,7 +357,7 @@ def _bed_only(args) -> int:
     """A CFD-DEM run has no resolved force to test closures against: its bed statistics only."""
     from .analysis import bed_statistics
 
-    summary = {"model": "cfd-dem", "bed": bed_statistics(args.run, t_start=args.t_start)}
+    summary = {"model": "cfd-dem", "bed": bed_statistics(args.run, t_start=args.t_start, t_end=args.t_end)}
     if args.json:
         print(json.dumps(json_safe(summary)))
     else:
@@ -449,6 +450,7 @@ def build_parser():
     a.add_argument("run", help="run file (.h5) of a fluidized-bed run")
     a.add_argument("--out", help="output dataset (default RUN_analysis.nc)")
     a.add_argument("--t-start", type=float, default=0.0, help="skip snapshots before this time (s): the start-up")
+    a.add_argument("--t-end", type=float, default=None, help="skip snapshots after this time (s); default: to the run's end")
     a.add_argument("--every", type=int, default=1, help="use every k-th snapshot")
     a.add_argument("--cell-diameters", type=float, default=3.0, help="DEM cell size in particle diameters (paper: ~3)")
     a.add_argument("--overwrite", action="store_true")

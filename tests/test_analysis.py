@@ -172,6 +172,13 @@ def test_analyze_a_bed_run(tiny_run):
         t = run["diag_time"].values
     part = bed_statistics(res["path"], t_end=float(t[2]))  # the first three records
     assert part["samples"] == 3 and part["mean"]["bed_height_mean"] == pytest.approx(h[:3].mean(), rel=1e-12)
+    # a window ending at the first forced snapshot (step 10): that snapshot alone, the bed statistics to it
+    t10 = float(ds["time"].values[0])
+    first, s1 = analyze(res["path"], t_end=t10, closures=["beetstra"], filters=["exact"])
+    assert first.sizes["time"] == 1 and s1["bed"]["t_end"] <= t10 + 1e-12
+    np.testing.assert_array_equal(first["F_dem"].values[0], ds["F_dem"].sel(closure=["beetstra"], filter=["exact"]).values[0])
+    with pytest.raises(fb.io.RunFileError, match="no snapshot in 0.0 <= t <= 1e-06 s"):
+        analyze(res["path"], t_end=1e-6)
 
 
 @pytest.mark.parametrize("f", [6.1, 12.0, 23.7])

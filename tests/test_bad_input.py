@@ -210,7 +210,8 @@ def test_output_that_is_not_h5_or_exists(tmp_path):
 def test_bad_arguments(tmp_path):
     (tmp_path / "c.toml").write_text(_toml(GOOD))
     for argv in (["run"], ["frobnicate"], ["validate", "nope"], ["validate", "duct", "--aspect", "x"],
-                 ["analyze", "r.h5", "--every", "0"], ["sensitivity", "c.toml", "--objective", "kinetic_energy"],
+                 ["analyze", "r.h5", "--every", "0"], ["analyze", "r.h5", "--t-start", "0.5", "--t-end", "0.2"],
+                 ["sensitivity", "c.toml", "--objective", "kinetic_energy"],
                  ["sensitivity", "c.toml", "--objective", "nope", "--wrt", "fluid.viscosity"],
                  ["sensitivity", "c.toml", "--objective", "kinetic_energy", "--wrt", "fluid.nope"]):
         code, lines = _cli(argv, tmp_path)
