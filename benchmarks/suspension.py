@@ -1,11 +1,12 @@
 """Freely evolving suspensions at the paper's bed-average state against static arrays of the same spheres.
 
-    python benchmarks/suspension.py [--phi 0.437] [--re 33.3] [--d-over-dx 8 10] [--seeds 3]
+    python benchmarks/suspension.py [--phi 0.437] [--re 33.3] [--d-over-dx 8 10] [--seeds 3] [--first-seed 0]
         [--spheres 64] [--time 0.3] [--out benchmarks/results/suspension.jsonl]
 
 Each (d/dx, seed) is one ``fluidbed validate suspension`` run (float32, one forcing pass, dt = 1e-5 s,
 means over the second half of ``--time``), appended to ``--out`` as a JSON line; rows already there
-are skipped, so the sweep continues where it stopped. The seeds start from the same random arrays
+are skipped, so the sweep continues where it stopped. Seeds ``--first-seed`` … ``--seeds`` - 1 run
+here, so that two processes (one per core) can share a sweep and append to the same file. The seeds start from the same random arrays
 as ``benchmarks/static_arrays.py`` (same phi, spheres and seed), so the table sets the moving
 suspension's drag beside the static array's where both files hold the same (d/dx, seed).
 """
@@ -32,7 +33,8 @@ def main(argv=None):
     ap.add_argument("--phi", type=float, default=0.437)
     ap.add_argument("--re", type=float, default=33.3)
     ap.add_argument("--d-over-dx", type=float, nargs="+", default=[8.0, 10.0])
-    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=3, help="seeds 0 .. SEEDS - 1 make the table")
+    ap.add_argument("--first-seed", type=int, default=0, help="run seeds from this one on (the table has them all)")
     ap.add_argument("--spheres", type=int, default=64)
     ap.add_argument("--time", type=float, default=0.3)
     ap.add_argument("--out", default="benchmarks/results/suspension.jsonl")
@@ -46,7 +48,7 @@ def main(argv=None):
     if not a.table_only:
         out.parent.mkdir(parents=True, exist_ok=True)
         for res in a.d_over_dx:
-            for seed in range(a.seeds):
+            for seed in range(a.first_seed, a.seeds):
                 if (res, seed) in done:
                     continue
                 r = suspension(phi=a.phi, re=a.re, d_over_dx=res, spheres=a.spheres, seed=seed, time=a.time)
