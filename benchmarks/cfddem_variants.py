@@ -38,6 +38,11 @@ VARIANTS = {
     "scale1.21": {"cfd_dem.drag_scale": 1.21},  # 1 / the Eq. 1 ratio of the moving suspension at d/8
     "scale1.49": {"cfd_dem.drag_scale": 1.49},  # 1 / the paper's 0.67
     "scale2.02": {"cfd_dem.drag_scale": 2.02},  # 1 / the d/6.5 DNS's own Eq. 1 ratio (Beetstra 0.496)
+    # the same in the tall DNS's box (62.8 mm, 21 cells of 2.99 mm), from the same packing (init = "file":
+    # a "packed" start would settle anew in the taller box and replace the shared packing file)
+    "scale2.02_tall": {"cfd_dem.drag_scale": 2.02, "domain.size": [0.0147692307692307692, 0.00553846153846153846,
+                                                                   0.0627692307692307692],
+                       "domain.cells": [5, 2, 21], "particles.init": "file"},
 }
 
 
