@@ -2,6 +2,8 @@
 to float64 round-off, on every boundary kind, both kernels, markers in the ghost layers included; and
 the same derivatives (the host path differentiates through the XLA transfer)."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,7 +11,7 @@ import pytest
 
 from fluidbed_jax.grid import Grid
 from fluidbed_jax.ib import host
-from fluidbed_jax.ib.transfer import interpolate_all, make_stencils, resolve_transfer, spread_all
+from fluidbed_jax.ib.transfer import _padded_shapes, interpolate_all, make_stencils, resolve_transfer, spread_all
 
 pytestmark = pytest.mark.skipif(not host.available(), reason="host transfers need numba on a CPU backend")
 
@@ -157,3 +159,40 @@ def test_bed_run_restarted_with_host_transfers(tmp_path):
             np.testing.assert_allclose(b[k], a[k], rtol=0, atol=1e-9 * scale, err_msg=k)
         else:
             np.testing.assert_array_equal(b[k], a[k], err_msg=k)
+
+
+def test_loops_are_compiled_once_into_the_cache_directory():
+    """The loops are imported from a generated module in ``cache_dir()`` with numba's disk cache on:
+    after one call each dispatcher has looked up (hit or missed) its cache entry there."""
+    interp, spread = host._kernels("roma3")
+    grid = GRIDS["bed"]
+    X = _markers(grid, 16, 3)
+    st = make_stencils(X, grid, "roma3", "host")
+    vel = tuple(jnp.ones(grid.component_shape(c)) for c in range(3))
+    interpolate_all(vel, st, grid).block_until_ready()
+    folder = host.cache_dir()
+    for disp in (interp, spread):
+        assert Path(disp.py_func.__code__.co_filename).parent == folder
+        assert Path(disp.stats.cache_path) == folder / "__pycache__"
+    assert sum(interp.stats.cache_hits.values()) + sum(interp.stats.cache_misses.values()) >= 1
+
+
+@pytest.mark.slow
+def test_loops_compile_in_memory_where_the_cache_cannot_be_written(tmp_path, monkeypatch):
+    """A cache directory below a file cannot be made: the loops compile in memory and give the
+    same values as the cached ones."""
+    (tmp_path / "f").write_text("")
+    monkeypatch.setenv("FLUIDBED_JAX_CACHE", str(tmp_path / "f" / "cache"))
+    interp, _ = host._kernels.__wrapped__("roma3")
+    assert interp.py_func.__code__.co_filename.startswith("<")
+    cached, _ = host._kernels("roma3")
+    grid = GRIDS["periodic"]
+    X = np.asarray(_markers(grid, 32, 4))
+    pshapes = _padded_shapes(grid, 3)
+    rng = np.random.default_rng(5)
+    fields = [rng.standard_normal(s) for s in pshapes]
+    params = host._axis_params(grid)
+    a, b = np.empty((32, 3)), np.empty((32, 3))
+    interp(*fields, X, *params, a)
+    cached(*fields, X, *params, b)
+    np.testing.assert_array_equal(a, b)
