@@ -6,9 +6,10 @@
 Each (d/dx, seed) is one ``fluidbed validate suspension`` run (float32, one forcing pass, dt = 1e-5 s,
 means over the second half of ``--time``), appended to ``--out`` as a JSON line; rows already there
 are skipped, so the sweep continues where it stopped. Seeds ``--first-seed`` … ``--seeds`` - 1 run
-here, so that two processes (one per core) can share a sweep and append to the same file. The seeds start from the same random arrays
-as ``benchmarks/static_arrays.py`` (same phi, spheres and seed), so the table sets the moving
-suspension's drag beside the static array's where both files hold the same (d/dx, seed).
+here, so that two processes (one per core) can share a sweep and append to the same file. The
+seeds start from the same random arrays as ``benchmarks/static_arrays.py`` (same phi, spheres and
+seed), so the table sets the moving suspension's drag beside the static array's where both files
+hold the same (d/dx, seed).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ import pytest
 
 from fluidbed_jax.grid import Grid
 from fluidbed_jax.ib import host
-from fluidbed_jax.ib.transfer import _padded_shapes, interpolate_all, make_stencils, resolve_transfer, spread_all
+from fluidbed_jax.ib.transfer import interpolate_all, make_stencils, resolve_transfer, spread_all
 
 pytestmark = pytest.mark.skipif(not host.available(), reason="host transfers need numba on a CPU backend")
 
@@ -179,20 +179,19 @@ def test_loops_are_compiled_once_into_the_cache_directory():
 
 @pytest.mark.slow
 def test_loops_compile_in_memory_where_the_cache_cannot_be_written(tmp_path, monkeypatch):
-    """A cache directory below a file cannot be made: the loops compile in memory and give the
-    same values as the cached ones."""
+    """A cache directory below a file cannot be made: the loops compile in memory, and their
+    interpolation equals the XLA transfer's to float64 round-off."""
+    from fluidbed_jax.ib.transfer import _pad
+
     (tmp_path / "f").write_text("")
     monkeypatch.setenv("FLUIDBED_JAX_CACHE", str(tmp_path / "f" / "cache"))
     interp, _ = host._kernels.__wrapped__("roma3")
     assert interp.py_func.__code__.co_filename.startswith("<")
-    cached, _ = host._kernels("roma3")
     grid = GRIDS["periodic"]
-    X = np.asarray(_markers(grid, 32, 4))
-    pshapes = _padded_shapes(grid, 3)
-    rng = np.random.default_rng(5)
-    fields = [rng.standard_normal(s) for s in pshapes]
-    params = host._axis_params(grid)
-    a, b = np.empty((32, 3)), np.empty((32, 3))
-    interp(*fields, X, *params, a)
-    cached(*fields, X, *params, b)
-    np.testing.assert_array_equal(a, b)
+    X = _markers(grid, 32, 4)
+    fields = _fields(grid, 5)
+    padded = [np.asarray(_pad(fields[c], grid, 3, c)) for c in range(3)]
+    out = np.empty((32, 3))
+    interp(*padded, np.asarray(X), *host._axis_params(grid), out)
+    ref = interpolate_all(fields, make_stencils(X, grid, "roma3", "xla"), grid)
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-13)

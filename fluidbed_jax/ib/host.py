@@ -26,7 +26,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.util
-import math
 import os
 import sys
 from pathlib import Path
@@ -244,7 +243,7 @@ def _kernels(kernel: str):
 
     The generated source is written to :func:`cache_dir` under a name that hashes it and numba's
     version, and imported from there with numba's on-disk cache, so only the first process compiles
-    (~20 s); where that directory cannot be written the loops compile in memory in every process.
+    (20-30 s); where that directory cannot be written the loops compile in memory in every process.
     """
     src = _module_source(kernel)
     key = hashlib.sha256((src + numba.__version__).encode()).hexdigest()[:16]
