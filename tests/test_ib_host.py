@@ -2,6 +2,7 @@
 to float64 round-off, on every boundary kind, both kernels, markers in the ghost layers included; and
 the same derivatives (the host path differentiates through the XLA transfer)."""
 
+import os
 from pathlib import Path
 
 import jax
@@ -175,6 +176,28 @@ def test_loops_are_compiled_once_into_the_cache_directory():
         assert Path(disp.py_func.__code__.co_filename).parent == folder
         assert Path(disp.stats.cache_path) == folder / "__pycache__"
     assert sum(interp.stats.cache_hits.values()) + sum(interp.stats.cache_misses.values()) >= 1
+
+
+def test_cache_keeps_the_most_recently_used_loop_modules(tmp_path):
+    """Of six versions of one kernel's module the ``keep`` last written stay, each with numba's files;
+    the other kernel's module and unrelated files are left alone."""
+    pyc = tmp_path / "__pycache__"
+    pyc.mkdir()
+    stems = [f"fluidbed_jax_ib_host_roma3_{i:016x}" for i in range(6)]
+    others = [tmp_path / "fluidbed_jax_ib_host_peskin4_0000000000000000.py", tmp_path / "notes.txt"]
+    for i, stem in enumerate(stems):
+        for f in (tmp_path / f"{stem}.py", pyc / f"{stem}.interp-47.py311.nbi",
+                  pyc / f"{stem}.interp-47.py311.1.nbc"):
+            f.write_text("")
+            os.utime(f, (1000.0 + i, 1000.0 + i))
+    for f in others:
+        f.write_text("")
+        os.utime(f, (0.0, 0.0))
+    host._prune(tmp_path, "roma3", keep=2)
+    left = sorted(p.name for p in tmp_path.rglob("*") if p.is_file())
+    kept = sorted([f"{s}.py" for s in stems[4:]] + [f"{s}.interp-47.py311.nbi" for s in stems[4:]]
+                  + [f"{s}.interp-47.py311.1.nbc" for s in stems[4:]] + [f.name for f in others])
+    assert left == kept
 
 
 @pytest.mark.slow

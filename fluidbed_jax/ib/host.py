@@ -236,6 +236,25 @@ def cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fluidbed_jax"
 
 
+CACHE_KEEP = 4  # loop modules kept per kernel in the cache directory, the most recently written
+
+
+def _prune(folder: Path, kernel: str, keep: int = CACHE_KEEP) -> None:
+    """Remove all but the ``keep`` most recently written loop modules of ``kernel`` from ``folder``,
+    with numba's compiled copies of them. Each source or numba version writes a module of its own;
+    keeping a few lets installs of different versions share the folder without recompiling. (A
+    module's modification time is not refreshed on use: numba's cache index records it and would
+    discard the compiled loops.)"""
+    mods = sorted(folder.glob(f"fluidbed_jax_ib_host_{kernel}_*.py"),
+                  key=lambda f: f.stat().st_mtime, reverse=True)
+    for old in mods[keep:]:
+        for f in [old, *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+            try:
+                f.unlink()
+            except OSError:  # removed by another process, or not ours to remove
+                pass
+
+
 @functools.lru_cache(maxsize=None)
 def _kernels(kernel: str):
     """``(interp, spread)`` compiled loops for one kernel (its width unrolled at compile time):
@@ -243,7 +262,8 @@ def _kernels(kernel: str):
 
     The generated source is written to :func:`cache_dir` under a name that hashes it and numba's
     version, and imported from there with numba's on-disk cache, so only the first process compiles
-    (20-30 s); where that directory cannot be written the loops compile in memory in every process.
+    (20-30 s); the :data:`CACHE_KEEP` most recently written versions per kernel are kept. Where that
+    directory cannot be written the loops compile in memory in every process.
     """
     src = _module_source(kernel)
     key = hashlib.sha256((src + numba.__version__).encode()).hexdigest()[:16]
@@ -256,6 +276,7 @@ def _kernels(kernel: str):
             tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
             tmp.write_text(src)
             os.replace(tmp, path)
+            _prune(folder, kernel)
         spec = importlib.util.spec_from_file_location(name, path)
         mod = importlib.util.module_from_spec(spec)
         mod.CACHE = True
