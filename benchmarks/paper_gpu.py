@@ -2,7 +2,7 @@
 inside a wall-clock budget: one prepared script for a lent device (15 minutes of device time in all,
 10 minutes per command).
 
-    python benchmarks/paper_gpu.py --out DIR --budget-s 420 [--expand 1.3] [--ramp 0.01]
+    python benchmarks/paper_gpu.py --out DIR --budget-s 540 [--expand 1.3] [--ramp 0.01]
         [--parts configs/paper_bed_d6.5.toml configs/paper_bed.toml] [--parts-steps 20] [--parts-start NPY|config]
 
 1. ``fluidbed plan``-style facts (cells, markers, memory) and the device JAX sees;
