@@ -10,6 +10,7 @@ of top sieves or lids to mark.
 from __future__ import annotations
 
 import argparse
+import os
 
 import fluidbed_jax as fb
 
@@ -25,6 +26,9 @@ def main(argv=None):
     labels = a.labels or a.runs
     if len(labels) != len(a.runs):
         ap.error(f"--labels: {len(labels)} given for {len(a.runs)} runs")
+    for run in a.runs:
+        if not os.path.isfile(run):
+            ap.error(f"run file {run!r}: not found")
 
     import matplotlib
 
