@@ -178,7 +178,7 @@ def test_loops_are_compiled_once_into_the_cache_directory():
     assert sum(interp.stats.cache_hits.values()) + sum(interp.stats.cache_misses.values()) >= 1
 
 
-def test_cache_keeps_the_most_recently_used_loop_modules(tmp_path):
+def test_cache_keeps_the_most_recently_written_loop_modules(tmp_path):
     """Of six versions of one kernel's module the ``keep`` last written stay, each with numba's files;
     the other kernel's module and unrelated files are left alone."""
     pyc = tmp_path / "__pycache__"

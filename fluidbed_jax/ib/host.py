@@ -245,8 +245,11 @@ def _prune(folder: Path, kernel: str, keep: int = CACHE_KEEP) -> None:
     keeping a few lets installs of different versions share the folder without recompiling. (A
     module's modification time is not refreshed on use: numba's cache index records it and would
     discard the compiled loops.)"""
-    mods = sorted(folder.glob(f"fluidbed_jax_ib_host_{kernel}_*.py"),
-                  key=lambda f: f.stat().st_mtime, reverse=True)
+    try:  # another process may prune the same folder at once: a file gone meanwhile is skipped
+        mods = sorted(folder.glob(f"fluidbed_jax_ib_host_{kernel}_*.py"),
+                      key=lambda f: f.stat().st_mtime, reverse=True)
+    except OSError:
+        return
     for old in mods[keep:]:
         for f in [old, *(folder / "__pycache__").glob(f"{old.stem}.*")]:
             try:
