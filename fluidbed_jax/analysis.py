@@ -50,6 +50,11 @@ bed's mean porosity alone explains. In that bed ``eq1_total = drag = `` the pred
 ``<pressure force> / weight`` (the coarse pressure force with its hydrostatic part, over the
 buoyant weight ``W``: ``1 - eps + rho_f / (rho_p - rho_f)`` in homogeneous equilibrium).
 
+Each ratio comes with its standard error (``eq1_total_sem``, ``drag_sem``, ``model_a_sem``): the
+snapshots are correlated in time, so the error is that of a correlated series' mean, from the
+per-snapshot values by overlapping batch means (:func:`standard_error`); the bed's time
+statistics carry the same (``sem``, ``effective_samples``).
+
 The summary also gives the distribution of the per-particle Eq. 1 ratio, and that ratio in bins of
 local porosity and of the particle's velocity fluctuation (its speed relative to the mean velocity
 of the particles in its coarse cell: a local granular temperature).
@@ -205,10 +210,44 @@ def crossing_period(t, x):
     return float(np.mean(np.diff(tc))), int(len(tc) - 1)
 
 
+def standard_error(x, batches=5) -> tuple[float, float]:
+    """``(standard error of the mean, effective number of independent samples)`` of a correlated
+    series, by overlapping batch means: every run of ``b = N // batches`` consecutive samples is
+    averaged, and ``var(mean) = b / (N - b) / (N - b + 1) * sum_j (mean_j - mean)^2`` (Meketon &
+    Schmeiser 1984). It holds when a batch spans several correlation times (or, for an oscillation,
+    several periods); a window of fewer than ~``batches`` correlation times is underestimated. With
+    five batches its rms is within 15 % of the true error for an AR(1) series of ``N / tau >= 20``
+    (``tau = (1 + rho) / (1 - rho)``; 5-15 % below) and up to 25 % above it for damped oscillations
+    of 4 or more periods per window. Samples are taken as equally spaced. The effective sample
+    count is ``var(x) / sem^2``. ``(nan, nan)`` for fewer than ``2 batches`` samples; ``(0, N)`` for a
+    constant series."""
+    x = np.asarray(x, float)
+    n = len(x)
+    if n < 2 * batches:
+        return math.nan, math.nan
+    b = n // batches
+    c = np.concatenate([[0.0], np.cumsum(x - x.mean())])
+    y = (c[b:] - c[:-b]) / b  # the n - b + 1 overlapping batch means, less the series mean
+    var_mean = b / ((n - b) * (n - b + 1)) * float(np.sum(y * y))
+    if var_mean <= 0.0:
+        return 0.0, float(n)
+    return math.sqrt(var_mean), float(np.var(x, ddof=1) / var_mean)
+
+
+def ratio_standard_error(num, den) -> tuple[float, float]:
+    """Standard error of ``mean(num) / mean(den)`` over a correlated series of pairs (a ratio of
+    time means of per-snapshot particle means), by linearizing the ratio: the error of the mean of
+    ``(num - R den) / mean(den)``, :func:`standard_error`. Returns ``(sem, effective samples)``."""
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    ratio = num.mean() / den.mean()
+    return standard_error((num - ratio * den) / den.mean())
+
+
 def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
     """Time statistics of a bed run's diagnostics over ``t_start <= t <= t_end`` (``None``: to the
-    end), so that runs of different lengths compare over one window: mean and standard deviation of
-    each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
+    end), so that runs of different lengths compare over one window: mean, standard deviation and
+    standard error of the mean (with the effective number of independent samples,
+    :func:`standard_error`) of each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
     also as fractions of the bed's buoyant weight (``None`` without weight), and the period and rms
     amplitude of the bed-height oscillation (:func:`dominant_period` and :func:`crossing_period` of
     ``bed_height_mean``)."""
@@ -231,6 +270,9 @@ def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
     out = {"t_start": float(t[0]), "t_end": float(t[-1]), "samples": int(len(t)),
            "mean": {k: float(np.mean(v)) for k, v in series.items()},
            "std": {k: float(np.std(v)) for k, v in series.items()}}
+    errors = {k: standard_error(v) for k, v in series.items()}
+    out["sem"] = {k: _none_if_nan(e[0]) for k, e in errors.items()}
+    out["effective_samples"] = {k: _none_if_nan(e[1]) for k, e in errors.items()}
     ok = weight > 0  # without gravity (or for neutrally buoyant spheres) there is no weight to compare with
     out["pressure_drop_over_weight"] = out["mean"]["pressure_drop"] / (pt.count * weight / area) if ok and "pressure_drop" in series else None
     out["force_z_over_weight"] = out["mean"]["particle_mean_force_z"] / weight if ok and "particle_mean_force_z" in series else None
@@ -341,11 +383,15 @@ def _none_if_nan(x):
 
 def summarize(a: xr.Dataset) -> dict:
     """The summary of an :func:`analyze` dataset: the three ratios (module docstring) per closure and
-    filter, with the mean porosity, the homogeneous-equilibrium prediction, the per-particle
+    filter, each with its standard error over the snapshots (``<ratio>_sem``, :func:`ratio_standard_error`;
+    ``None`` below 10 snapshots), with the mean porosity, the homogeneous-equilibrium prediction, the per-particle
     distribution and binned ratios; per run the mean DNS force and ``<pressure force> / weight``."""
     fz = a["F_dns"].sel(xyz="z")
     mean_dns = float(fz.mean())
-    fz_eq1 = fz - float(a.attrs.get("hydrostatic_buoyancy", 0.0))  # the DNS force without the hydrostatic buoyancy
+    dns_t = fz.mean("particle").values  # per-snapshot particle means, for the ratios' standard errors
+    dns_drag_t = a["F_dns_drag"].sel(xyz="z").mean("particle").values
+    hb = float(a.attrs.get("hydrostatic_buoyancy", 0.0))
+    fz_eq1 = fz - hb  # the DNS force without the hydrostatic buoyancy
     mean_eq1 = float(fz_eq1.mean())
     mean_dns_drag = float(a["F_dns_drag"].sel(xyz="z").mean())
     weight = float(a.attrs.get("buoyant_weight", math.nan))
@@ -382,11 +428,18 @@ def summarize(a: xr.Dataset) -> dict:
             if eq_args is not None:
                 eq = equilibrium_ratio(str(c), eps_mean, eq_args["superficial_velocity"], eq_args["diameter"],
                                        float(a.attrs["gas_density"]), float(a.attrs["gas_viscosity"]), eq_args["buoyant_weight"])
+            sel = dict(closure=c, filter=f, xyz="z")
+            sem = {name: ratio_standard_error(a[var].sel(**sel).mean("particle").values, den)[0]
+                   for name, var, den in (("eq1_total", "F_dem", dns_t - hb), ("drag", "F_dem_drag", dns_drag_t),
+                                          ("model_a", "F_dem_model_a", dns_t))}
             res["ratio"][key] = {
                 "mean_ratio": eq1,
                 "eq1_total": eq1,
                 "drag": drag,
                 "model_a": model_a,
+                "eq1_total_sem": _none_if_nan(sem["eq1_total"]),
+                "drag_sem": _none_if_nan(sem["drag"]),
+                "model_a_sem": _none_if_nan(sem["model_a"]),
                 "mean_porosity": eps_mean,
                 "equilibrium_prediction": _none_if_nan(eq),
                 "per_particle_quartiles": [float(q) for q in np.quantile(ratio_each, [0.25, 0.5, 0.75])],

@@ -301,10 +301,10 @@ def _cmd_analyze(args) -> int:
         eps = ", ".join(f"{k} {v:.3f}" for k, v in summary["mean_porosity"].items())
         print(f"  particle-averaged local porosity: {eps}; <pressure force>/weight {_num(summary['pressure_force_over_weight'], '.3f')}, "
               f"<F_DNS,z>/weight {_num(summary['F_dns_over_weight'], '.3f')}")
-        print(f"  {'closure/filter':>24}  eq1_total (paper)   drag  model_a  homogeneous-equilibrium prediction")
+        print(f"  {'closure/filter':>24}  eq1_total (paper) +- standard error   drag  model_a  homogeneous-equilibrium prediction")
         for key, r in summary["ratio"].items():
             q = r["per_particle_quartiles"]
-            print(f"  {key:>24}: {r['eq1_total']:8.3f}          {r['drag']:6.3f}  {r['model_a']:6.3f}  "
+            print(f"  {key:>24}: {r['eq1_total']:8.3f} +- {_num(r['eq1_total_sem'], '.3f'):>5}            {r['drag']:6.3f}  {r['model_a']:6.3f}  "
                   f"{_num(r['equilibrium_prediction'], '.3f')} at <eps> = {r['mean_porosity']:.3f}"
                   f"   (eq1 per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")
         print(f"  wrote {out} and {', '.join(summary['figures'])}")
@@ -342,10 +342,15 @@ def _is_cfd_dem_run(path) -> bool:
         return load_config(run_config(ds)).is_cfd_dem
 
 
+def _scaled(x, k):
+    return None if x is None else k * x
+
+
 def _bed_line(b) -> str:
     m, sd = b["mean"], b["std"]
     return (f"  bed, t = {b['t_start']:.3f}..{b['t_end']:.3f} s ({b['samples']} samples): 2<z> = "
-            f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm, 99 % height "
+            f"{1e3 * m['bed_height_mean']:.2f} +- {1e3 * sd['bed_height_mean']:.2f} mm "
+            f"(standard error {_num(_scaled(b.get('sem', {}).get('bed_height_mean'), 1e3), '.2f', ' mm')}), 99 % height "
             f"{1e3 * m['bed_height_99']:.2f} +- {1e3 * sd['bed_height_99']:.2f} mm, porosity {m['bed_porosity']:.3f}, "
             f"dp/weight {_num(b['pressure_drop_over_weight'], '.3f')}, <F_z>/weight {_num(b['force_z_over_weight'], '.3f')}, "
             f"height oscillation period {_num(b['bed_height_period_s'], '.3g', ' s')} (spectral), "

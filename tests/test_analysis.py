@@ -12,7 +12,7 @@ import pytest
 
 import fluidbed_jax as fb
 from fluidbed_jax.analysis import (analyze, analyze_snapshot, bed_statistics, coarse_shape, crossing_period, dominant_period, plot_analysis,
-                                   snapshot_dataset, summarize)
+                                   ratio_standard_error, snapshot_dataset, standard_error, summarize)
 from fluidbed_jax.closures.drag import drag_force, get_closure
 from fluidbed_jax.grid import Grid
 from fluidbed_jax.xdmf import write_xdmf
@@ -156,6 +156,7 @@ def test_analyze_a_bed_run(tiny_run):
     manual = float(ds["F_dem"].sel(closure="beetstra", filter="exact", xyz="z").mean() / (ds["F_dns"].sel(xyz="z").mean() - hb))
     assert r["mean_ratio"] == pytest.approx(manual, rel=1e-12) and r["eq1_total"] == r["mean_ratio"]
     assert {"drag", "model_a", "mean_porosity", "equilibrium_prediction"} <= set(r)
+    assert r["eq1_total_sem"] is None and r["drag_sem"] is None  # two snapshots: too few for an error
     figs = plot_analysis(ds, res["path"], d)
     assert all(p.stat().st_size > 1000 for p in figs)
     # bed statistics: the means of the stored diagnostics, and the force in units of the buoyant weight
@@ -164,6 +165,7 @@ def test_analyze_a_bed_run(tiny_run):
         h = run["bed_height_mean"].values
         fz = run["particle_mean_force_z"].values
     assert b["samples"] == len(h) and b["mean"]["bed_height_mean"] == pytest.approx(h.mean(), rel=1e-12)
+    assert set(b["sem"]) == set(b["mean"]) and b["sem"]["bed_height_mean"] is None  # 3 records: too few
     weight = (1000.0 - 1.2) * math.pi / 6 * 1e-9 * 9.81
     assert b["force_z_over_weight"] == pytest.approx(fz.mean() / weight, rel=1e-12)
     with pytest.raises(fb.io.RunFileError, match="fewer than 2 diagnostics"):
@@ -209,6 +211,59 @@ def test_dominant_period_of_a_noisy_tone(f):
     tv = np.concatenate([np.arange(51) * 5e-3, 0.25 + np.arange(1, 84) * 3e-3])
     xv = 20e-3 + 1e-3 * tv + np.sin(2 * np.pi * f * tv + 0.4) + 0.2 * rng.standard_normal(tv.size)
     assert dominant_period(tv, xv)[0] == pytest.approx(1.0 / f, rel=0.03)
+
+
+def _ar1(rho, n, reps, rng):
+    """``reps`` stationary AR(1) series of ``n`` samples, unit innovations."""
+    e = rng.standard_normal((reps, n))
+    x = np.empty_like(e)
+    x[:, 0] = e[:, 0] / math.sqrt(1 - rho**2)
+    for i in range(1, n):
+        x[:, i] = rho * x[:, i - 1] + e[:, i]
+    return x
+
+
+def _ar1_sem(rho, n):
+    """The exact standard error of the mean of ``n`` samples of that AR(1) series:
+    var = gamma_0 / n * (1 + 2 sum_k (1 - k/n) rho^k), gamma_0 = 1 / (1 - rho^2)."""
+    k = np.arange(1, n)
+    return math.sqrt((1 + 2 * np.sum((1 - k / n) * rho**k)) / (n * (1 - rho**2)))
+
+
+def test_standard_error_of_correlated_series():
+    """Overlapping batch means against the exact error of an AR(1) mean (rho = 0.7, tau = 5.7 samples,
+    N = 1000): over 2000 series the rms estimate is that error to 5 % (the estimator's bias at a
+    batch of 200 samples is ~2 %, the sampling scatter of the rms 0.8 %). The effective sample count
+    pooled over the series, is N / tau to 8 %. A ratio of means whose numerator is R0 times the denominator plus an
+    independent AR(1) error e: to first order its error is that of mean(e) over the denominator's mean."""
+    rng = np.random.default_rng(11)
+    rho, n = 0.7, 1000
+    x = _ar1(rho, n, 2000, rng)
+    est = np.array([standard_error(xi) for xi in x])
+    exact = _ar1_sem(rho, n)
+    assert np.sqrt(np.mean(est[:, 0] ** 2)) == pytest.approx(exact, rel=0.05)
+    assert x.mean(axis=1).std(ddof=1) == pytest.approx(exact, rel=0.05)  # the reference itself, checked by sampling
+    tau = (1 + rho) / (1 - rho)
+    # effective samples var(x) / sem^2, pooled over the series (the estimator's ~4 % low bias in sem^2 included)
+    assert np.mean(x.var(axis=1, ddof=1)) / np.mean(est[:, 0] ** 2) == pytest.approx(n / tau, rel=0.08)
+    assert np.all(est[:, 1] == pytest.approx(x.var(axis=1, ddof=1) / est[:, 0] ** 2, rel=1e-12))
+    assert math.isnan(standard_error(x[0, :9])[0]) and standard_error(np.full(50, 2.0)) == (0.0, 50.0)
+    den = 2.0 + 0.1 * _ar1(rho, n, 2000, rng)
+    num = 0.55 * den + 0.05 * x
+    r_est = np.array([ratio_standard_error(a, b)[0] for a, b in zip(num, den)])
+    assert np.sqrt(np.mean(r_est**2)) == pytest.approx(0.05 * exact / 2.0, rel=0.05)
+    assert ratio_standard_error(0.55 * den[0], den[0])[0] == pytest.approx(0.0, abs=1e-15)
+
+
+def test_analyze_command_prints_the_ratios_and_bed(tiny_run, capsys):
+    """The text report of ``fluidbed analyze``: one line per closure and filter with its ratios, and the
+    bed line; a window of two snapshots has no standard error, which reads ``n/a``."""
+    from fluidbed_jax.cli import main
+
+    d, res = tiny_run
+    assert main(["analyze", str(res["path"]), "--out", str(d / "cli_analysis.nc")]) == 0
+    out = capsys.readouterr().out
+    assert "beetstra/exact" in out and "+-   n/a" in out and "2<z> = " in out and "standard error n/a" in out
 
 
 def test_xdmf_sidecar_points_at_real_datasets(tiny_run):
