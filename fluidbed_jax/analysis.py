@@ -216,9 +216,9 @@ def standard_error(x, batches=5) -> tuple[float, float]:
     averaged, and ``var(mean) = b / (N - b) / (N - b + 1) * sum_j (mean_j - mean)^2`` (Meketon &
     Schmeiser 1984). It holds when a batch spans several correlation times (or, for an oscillation,
     several periods); a window of fewer than ~``batches`` correlation times is underestimated. With
-    five batches its rms is within 15 % of the true error for an AR(1) series of ``N / tau >= 20``
-    (``tau = (1 + rho) / (1 - rho)``; 5-15 % below) and up to 25 % above it for damped oscillations
-    of 4 or more periods per window. Samples are taken as equally spaced. The effective sample
+    five batches its rms is within 7 % of the true error for an AR(1) series of ``N / tau >= 20``
+    (``tau = (1 + rho) / (1 - rho)``; below it) and up to 26 % above it for damped oscillations of 4
+    or more periods per window (``benchmarks/standard_error.py``). Samples are taken as equally spaced. The effective sample
     count is ``var(x) / sem^2``. ``(nan, nan)`` for fewer than ``2 batches`` samples; ``(0, N)`` for a
     constant series."""
     x = np.asarray(x, float)
