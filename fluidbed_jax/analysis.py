@@ -215,11 +215,11 @@ def standard_error(x, batches=5) -> tuple[float, float]:
     series, by overlapping batch means: every run of ``b = N // batches`` consecutive samples is
     averaged, and ``var(mean) = b / (N - b) / (N - b + 1) * sum_j (mean_j - mean)^2`` (Meketon &
     Schmeiser 1984). It holds when a batch spans several correlation times (or, for an oscillation,
-    several periods); a window of fewer than ~``batches`` correlation times is underestimated. With
-    five batches its rms is within 7 % of the true error for an AR(1) series of ``N / tau >= 20``
-    (``tau = (1 + rho) / (1 - rho)``; below it) and up to 26 % above it for damped oscillations of 4
-    or more periods per window (``benchmarks/standard_error.py``). Samples are taken as equally spaced. The effective sample
-    count is ``var(x) / sem^2``. ``(nan, nan)`` for fewer than ``2 batches`` samples; ``(0, N)`` for a
+    several periods); a shorter window reads low. With five batches its rms is within 7 % of the
+    true error for an AR(1) series of ``N / tau >= 20`` (``tau = (1 + rho) / (1 - rho)``; below it,
+    and 15-57 % below for ``N / tau`` = 10 down to 1.5) and up to 26 % above it for damped
+    oscillations of 4 or more periods per window (``benchmarks/standard_error.py``). Samples are
+    taken as equally spaced. The effective sample count is ``var(x) / sem^2``. ``(nan, nan)`` for fewer than ``2 batches`` samples; ``(0, N)`` for a
     constant series."""
     x = np.asarray(x, float)
     n = len(x)
@@ -247,8 +247,8 @@ def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
     """Time statistics of a bed run's diagnostics over ``t_start <= t <= t_end`` (``None``: to the
     end), so that runs of different lengths compare over one window: mean, standard deviation and
     standard error of the mean (with the effective number of independent samples,
-    :func:`standard_error`) of each of :data:`BED_SERIES`, the pressure drop and the mean vertical gas–solid force per particle
-    also as fractions of the bed's buoyant weight (``None`` without weight), and the period and rms
+    :func:`standard_error`) of each of :data:`BED_SERIES`, the pressure drop and the mean vertical
+    gas–solid force per particle also as fractions of the bed's buoyant weight (``None`` without weight), and the period and rms
     amplitude of the bed-height oscillation (:func:`dominant_period` and :func:`crossing_period` of
     ``bed_height_mean``)."""
     with open_run(run_path) as ds:
