@@ -362,6 +362,9 @@ def _check_particles(cfg: Config) -> None:
     for key, val in (("particles.diameter", pt.diameter), ("particles.density", pt.density),
                      ("particles.lattice_spacing", pt.lattice_spacing)):
         _positive(key, val)
+    if pt.diameter >= min(cfg.domain.size):
+        raise ConfigError(f"particles.diameter = {pt.diameter:g} m: must be smaller than the box's shortest side "
+                          f"({min(cfg.domain.size):g} m, domain.size)")
     h = cfg.spacing
     if cfg.is_cfd_dem:
         _check_cfd_dem(cfg)

@@ -11,7 +11,7 @@ import stat
 import h5py
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from fluidbed_jax.cli import main
@@ -89,6 +89,7 @@ WRONG = st.one_of(
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(key=st.sampled_from(KEYS), value=WRONG)
+@example(key=("particles", "diameter"), value=5.643803094122362e102)  # once overflowed the solid-fraction check
 def test_any_key_any_value_is_accepted_or_refused_by_name(key, value):
     """The loader either accepts a value or raises ConfigError naming the key; never another
     exception (a TypeError from a comparison, a numpy error, ...)."""
