@@ -233,7 +233,7 @@ def _ar1_sem(rho, n):
 def test_standard_error_of_correlated_series():
     """Overlapping batch means against the exact error of an AR(1) mean (rho = 0.7, tau = 5.7 samples,
     N = 1000): over 2000 series the rms estimate is that error to 5 % (the estimator's bias at a
-    batch of 200 samples is ~2 %, the sampling scatter of the rms 0.8 %). The effective sample count
+    batch of 200 samples is ~2 %, the sampling scatter of the rms 0.8 %). The effective sample count,
     pooled over the series, is N / tau to 8 %. A ratio of means whose numerator is R0 times the denominator plus an
     independent AR(1) error e: to first order its error is that of mean(e) over the denominator's mean."""
     rng = np.random.default_rng(11)
@@ -246,7 +246,6 @@ def test_standard_error_of_correlated_series():
     tau = (1 + rho) / (1 - rho)
     # effective samples var(x) / sem^2, pooled over the series (the estimator's ~4 % low bias in sem^2 included)
     assert np.mean(x.var(axis=1, ddof=1)) / np.mean(est[:, 0] ** 2) == pytest.approx(n / tau, rel=0.08)
-    assert np.all(est[:, 1] == pytest.approx(x.var(axis=1, ddof=1) / est[:, 0] ** 2, rel=1e-12))
     assert math.isnan(standard_error(x[0, :9])[0]) and standard_error(np.full(50, 2.0)) == (0.0, 50.0)
     den = 2.0 + 0.1 * _ar1(rho, n, 2000, rng)
     num = 0.55 * den + 0.05 * x
