@@ -10,6 +10,9 @@ over all of them alike; medians and the ratio to the reference:
   particles): the reference;
 * ``bed_host`` (where numba loads): the same step with the IB transfers as the compiled host loops
   of ``fluidbed_jax.ib.host`` (``ib.transfer = "host"``); the final states of the two are compared;
+* ``bed_direct`` (where the config's ``ib.scheme`` is ``"carried"``): the same step with Uhlmann's
+  direct forcing and the same number of passes (the cost of carrying the marker forces and of the
+  inner-fluid integral);
 * ``fluid``: the fluid step alone on the same grid;
 * ``particles``: the particle advance alone (collisions, zero hydrodynamic force).
 
@@ -56,6 +59,9 @@ def time_parts(cfg, scene, state, steps: int = 100, repeats: int = 3, reference:
     if reference:
         other = dataclasses.replace(scene, ib=dataclasses.replace(scene.ib, transfer="host"))
         variants["bed_host"] = (_scan(make_step(other), n), (state, params))
+    if scene.ib.scheme == "carried":
+        direct = dataclasses.replace(scene, ib=dataclasses.replace(scene.ib, scheme="direct"))
+        variants["bed_direct"] = (_scan(make_step(direct), n), (state, params))
     variants["fluid"] = (_scan(fluid_step, n), (state.fluid, params.fluid))
     p_dt = params.fluid.dt
     variants["particles"] = (_scan(lambda s, p: advance(s, p, zero, zero, p_dt), n), (state.particles, params.particles))
@@ -84,6 +90,8 @@ def time_parts(cfg, scene, state, steps: int = 100, repeats: int = 3, reference:
         "ib_share": 1.0 - (ms["fluid"] + ms["particles"]) / ms["bed"],
         "hours_per_simulated_second": ms["bed"] / dt / 3.6e6,
     }
+    if "bed_direct" in ms:
+        out["carried_over_direct"] = ms["bed"] / ms["bed_direct"]
     if reference:
         out["speedup_host_transfers"] = ms["bed"] / ms["bed_host"]
         diff = 0.0
@@ -122,6 +130,8 @@ def main(argv=None):
     if "speedup_host_transfers" in out:
         print(f"host transfers: x{out['speedup_host_transfers']:.2f} on the bed step (final states differ by "
               f"{out['final_state_max_relative_difference']:.1e} of each field's largest value)")
+    if "carried_over_direct" in out:
+        print(f"carried scheme: x{out['carried_over_direct']:.3f} the direct scheme's step time")
     print(f"IB share {out['ib_share']:.0%}; "
           f"{out['hours_per_simulated_second']:.2f} h per simulated second (dt = {out['dt']:g} s)")
 

@@ -104,6 +104,10 @@ class ParticlesSection:
 @dataclasses.dataclass(frozen=True)
 class IBSection:
     kernel: Literal["roma3", "peskin4"] = "roma3"
+    # "carried": the last step's marker forces enter the predictor (steady force free of dt);
+    # "direct": Uhlmann's direct forcing with no memory (ib.iterations passes)
+    scheme: Literal["carried", "direct"] = "carried"
+    # grid spacings; a config without the key gets default_retraction (calibrated for "carried")
     retraction: float = 0.3
     iterations: int = 3
     markers: int = 0
@@ -349,8 +353,35 @@ def from_dict(data: dict) -> Config:
         values = {k: _coerce(f"{name}.{k}", v, hints[k]) for k, v in raw.items()}
         sections[name] = cls(**values)
     cfg = Config(**sections)
+    if "retraction" not in data.get("ib", {}):
+        cfg = dataclasses.replace(cfg, ib=dataclasses.replace(cfg.ib, retraction=default_retraction(cfg)))
     _check(cfg)
     return cfg
+
+
+# keys added to the schema with a default that is not what the code did before them: the value a
+# stored config (a run file's) that lacks the key was run with
+STORED_ABSENT: dict[tuple[str, str], object] = {
+    ("ib", "scheme"): "direct",  # runs made before the carried scheme used direct forcing
+}
+
+
+def default_retraction(cfg: Config) -> float:
+    """``ib.retraction`` where a config gives none: for the carried scheme the value calibrated at the
+    config's ``d/h`` (:mod:`fluidbed_jax.ib.retraction`; a ``d/h`` or kernel outside the table is
+    refused by name), for the direct scheme 0.3 (Breugem 2012)."""
+    from .ib.retraction import DIRECT_RETRACTION, calibrated_retraction
+
+    if cfg.ib.scheme == "direct" or not (cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem):
+        return DIRECT_RETRACTION
+    h = cfg.spacing
+    ratio = cfg.particles.diameter / h[0]
+    if max(h) - min(h) > 1e-6 * max(h) or ratio < 4.0 or cfg.particles.diameter >= min(cfg.domain.size):
+        return DIRECT_RETRACTION  # refused with its own message by the checks that follow
+    try:
+        return calibrated_retraction(ratio, cfg.ib.kernel)
+    except ValueError as e:
+        raise ConfigError(f"ib.retraction not given, so calibrated from particles.diameter and domain.cells: {e}") from None
 
 
 def _check_particles(cfg: Config) -> None:
@@ -638,7 +669,8 @@ def advisories(cfg: Config) -> list[str]:
         out.append(f"numerics.max_cfl = {cfg.numerics.max_cfl:g}: above {ACCURATE_CFL} the measured time error of an "
                    "advected vortex exceeds 2 % over two flow-throughs at low viscous numbers (measured bounded to "
                    "CFL 1.0-1.1 and unbounded at 1.1-1.2 there; a run stops above 1)")
-    if cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem:
+    # measured with the direct scheme (the carried scheme's retraction is calibrated at each d/h)
+    if cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem and cfg.ib.scheme == "direct":
         ratio = cfg.particles.diameter / cfg.spacing[0]
         passes = cfg.ib.iterations
         least = ACCURATE_D_OVER_DX[min(passes, 2)]

@@ -38,14 +38,17 @@ import jax.numpy as jnp
 
 from .fluid.step import FluidParams, FluidState, make_fluid_stages
 from .grid import Grid
+from .ib.inner import make_inner_integral
 from .ib.kernels import KERNELS
-from .ib.step import IBScene, make_ib_stage, uniform_spacing
+from .ib.step import IBScene, make_held_ib_stage, uniform_spacing
 from .particles import ParticleParams, ParticleScene, ParticleState, make_advance
 
 
 class BedState(eqx.Module):
     """Fluid + free spheres. ``force``/``torque``: hydrodynamic force (N) / torque (N m) on each sphere in
-    the last step; ``accel``/``alpha``: each sphere's linear / angular acceleration over it."""
+    the last step; ``accel``/``alpha``: each sphere's linear / angular acceleration over it;
+    ``marker_force``: the last step's force per unit mass at each marker (m/s^2), which the carried
+    IB scheme adds to the next predictor at the markers' new positions."""
 
     fluid: FluidState
     particles: ParticleState
@@ -53,6 +56,7 @@ class BedState(eqx.Module):
     torque: jnp.ndarray
     accel: jnp.ndarray
     alpha: jnp.ndarray
+    marker_force: jnp.ndarray
 
 
 class BedParams(eqx.Module):
@@ -60,9 +64,10 @@ class BedParams(eqx.Module):
     particles: ParticleParams
 
 
-def init_bed_state(fluid: FluidState, particles: ParticleState) -> BedState:
+def init_bed_state(fluid: FluidState, particles: ParticleState, ib: IBScene) -> BedState:
     z = jnp.zeros_like(particles.pos)
-    return BedState(fluid=fluid, particles=particles, force=z, torque=z, accel=z, alpha=z)
+    mf = jnp.zeros((particles.pos.shape[0] * ib.layout.count, 3), z.dtype)
+    return BedState(fluid=fluid, particles=particles, force=z, torque=z, accel=z, alpha=z, marker_force=mf)
 
 
 def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, viscous="explicit", poisson="dense", mean_flow_axes=(),
@@ -79,7 +84,9 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
     h = uniform_spacing(grid)
     predict, correct = make_fluid_stages(grid, dtype, viscous=viscous, poisson=poisson, mean_flow_axes=mean_flow_axes)
     advance = make_advance(pscene)
-    ib_stage = make_ib_stage(grid, dtype, ib)
+    ib_stage, hold_after = make_held_ib_stage(grid, dtype, ib, mean_flow_axes)
+    integrated = ib.scheme == "carried"
+    inner = make_inner_integral(grid, pscene.radius_max) if integrated else None
     n = pscene.n
     reach = 0.5 * KERNELS[ib.kernel][1] * h  # kernel support beyond a marker
     outflow_faces = [(a, side) for a in range(3) for side in (0, 1) if grid.bc[a][side] == "outflow"]
@@ -88,14 +95,20 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         fp, pp = params.fluid, params.particles
         ps = state.particles
         R = jnp.asarray(pp.radius, dtype)
-        vel, H = predict(state.fluid, fp)
-        vel, f_ib, t_ib = ib_stage(vel, ps.pos, ps.vel, ps.omega, R, fp)
-        fluid = correct(vel, H, state.fluid, fp)
+        vel, H, f_ib, t_ib, mf = ib_stage(lambda f: predict(state.fluid, fp, f), ps.pos, ps.vel, ps.omega, R, fp,
+                                          state.marker_force)
+        fluid = correct(vel, H, state.fluid, fp, hold=hold_after)
         vp = 4.0 / 3.0 * math.pi * R**3
         m_f = fp.density * vp
         i_f = 0.4 * m_f * R * R
-        force = f_ib + m_f * state.accel
-        torque = t_ib + i_f * state.alpha
+        if integrated:  # the inner fluid's momentum change over this step, on the grid
+            m0, l0 = inner(state.fluid.vel, ps.pos, R)
+            m1, l1 = inner(fluid.vel, ps.pos, R)
+            force = f_ib + fp.density * (m1 - m0) / fp.dt
+            torque = t_ib + fp.density * (l1 - l0) / fp.dt
+        else:
+            force = f_ib + m_f * state.accel
+            torque = t_ib + i_f * state.alpha
         g = jnp.asarray(pp.gravity, dtype)
         external = force - m_f * g[None, :]
         if hold_particle_mean:
@@ -112,6 +125,6 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
             new = dataclasses.replace(new, escaped=new.escaped | near)
         accel = (new.vel - ps.vel) / fp.dt
         alpha = (new.omega - ps.omega) / fp.dt
-        return BedState(fluid=fluid, particles=new, force=force, torque=torque, accel=accel, alpha=alpha)
+        return BedState(fluid=fluid, particles=new, force=force, torque=torque, accel=accel, alpha=alpha, marker_force=mf)
 
     return step

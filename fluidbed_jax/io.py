@@ -197,14 +197,18 @@ def append_snapshot(path: Path, time: float, step: int, vel, p, particles: dict 
 # every earlier file still restarts. Files without the attribute are format 0.
 # CHECKPOINT_ADDED[k] names the state fields (by the last part of their name) that format k + 1
 # added; a restart from an earlier file starts them from the config's initial state.
-CHECKPOINT_FORMAT = 2
+CHECKPOINT_FORMAT = 3
 CHECKPOINT_RENAMES: dict[int, dict[str, str]] = {
     0: {},  # format 1 only starts recording the format; the names are those of format 0
     1: {},
+    2: {},
 }
 CHECKPOINT_ADDED: dict[int, tuple[str, ...]] = {
     0: (),
     1: ("max_overlap",),  # the particle state's running largest overlap (reset every chunk)
+    # the IB markers' last force per unit mass (the carried scheme's memory); a restart of an
+    # older file starts it from zero, as a new run does
+    2: ("marker_force",),
 }
 
 
@@ -359,8 +363,16 @@ def open_run(path, wait_s: float = 60.0) -> xr.Dataset:
 
 
 def run_config(ds: xr.Dataset) -> dict:
-    """The config dict stored in a run's attrs."""
+    """The config dict stored in a run's attrs; a key the file predates and whose absence means
+    another value than today's default (:data:`fluidbed_jax.config.STORED_ABSENT`) gets that value."""
+    from .config import STORED_ABSENT
+
     try:
-        return json.loads(ds.attrs["config"])
+        cfg = json.loads(ds.attrs["config"])
     except (KeyError, TypeError, ValueError) as exc:
         raise RunFileError(f"run file: no readable stored config ({exc!r})") from None
+    if isinstance(cfg, dict):
+        for (sec, key), val in STORED_ABSENT.items():
+            if isinstance(cfg.get(sec), dict) and key not in cfg[sec]:
+                cfg[sec][key] = val
+    return cfg

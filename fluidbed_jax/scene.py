@@ -359,7 +359,7 @@ def scene_from_config(cfg: Config, positions=None) -> Scene:
             # IBScene.motion, which only selects the fixed/prescribed variants of make_ib_step
             motion = "fixed" if pt.motion == "free" else pt.motion
             ib = IBScene(pt.count, MarkerLayout(count, cfg.ib.retraction), cfg.ib.kernel, cfg.ib.iterations, motion,
-                         cfg.ib.transfer)
+                         cfg.ib.transfer, cfg.ib.scheme)
         if pt.motion == "free" or not cfg.fluid.enabled:
             pscene = _particle_scene(cfg, positions)
     if cfg.run.devices > 1:
@@ -519,7 +519,7 @@ def _init_ib(cfg, scene, positions):
 
 def _init_bed(cfg, scene, positions):
     pos, vel0 = _start_particles(cfg, scene, positions)
-    return init_bed_state(initial_fluid_state(cfg, scene), init_state(scene.particles, pos, vel0, dtype=scene.dtype))
+    return init_bed_state(initial_fluid_state(cfg, scene), init_state(scene.particles, pos, vel0, dtype=scene.dtype), scene.ib)
 
 
 def _init_cfd_dem(cfg, scene, positions):

@@ -25,7 +25,7 @@ import numpy as np
 
 from . import io
 from .cfd_dem import CFDDEMState, porosities
-from .config import CFL_CEILING, Config, ConfigAdvisory, advisories, load_config
+from .config import CFL_CEILING, STORED_ABSENT, Config, ConfigAdvisory, advisories, load_config
 from .coupled import BedState
 from .driver import final
 from .fluid import operators as ops
@@ -356,7 +356,7 @@ def _check_restart_compatible(cfg: Config, stored: dict) -> None:
         for key, val in vals.items():
             if (sec, key) in _RESTART_FREE_KEYS:
                 continue
-            old = stored.get(sec, {}).get(key, defaults[sec][key])
+            old = stored.get(sec, {}).get(key, STORED_ABSENT.get((sec, key), defaults[sec][key]))
             if old != val:
                 raise io.RunFileError(
                     f"--restart: {sec}.{key} = {val!r} in the config but {old!r} in the run file; "

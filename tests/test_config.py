@@ -203,9 +203,10 @@ def test_advisories_name_the_setting_outside_the_accurate_region(tmp_path, capsy
     are warned about (plan and run), with the key and the measured effect; inside, nothing."""
     from fluidbed_jax.config import advisories
 
-    one_pass = {"ib": {"iterations": 1}}
+    one_pass = {"ib": {"iterations": 1, "scheme": "direct"}}
     assert advisories(load_config(_p(**one_pass))) == []  # d/6, one pass: within 5 % down to d/5 (dilute)
-    (msg,) = advisories(load_config(_p()))  # d/6 with the default three passes: +9 ... +13 % at d/6.5
+    assert advisories(load_config(_p())) == []  # the carried scheme's retraction is calibrated at d/6
+    (msg,) = advisories(load_config(_p(ib={"scheme": "direct"})))  # d/6, direct, three passes: +9 ... +13 % at d/6.5
     assert "particles.diameter" in msg and "ib.iterations = 3" in msg and "below 8" in msg
     coarse = _p(**one_pass) | {"domain": {"size": [0.004, 0.004 * 14 / 18, 0.008], "cells": [18, 14, 36]}}  # d/4.5
     (msg,) = advisories(load_config(coarse))

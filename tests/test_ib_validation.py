@@ -21,9 +21,20 @@ from fluidbed_jax.ib import IBParams, IBScene, MarkerLayout, Spheres, auto_marke
 
 
 def test_sc_array_matches_zick_homsy():
-    """phi = 0.216, d/h = 15.6, r_d = 0.3 h, 3 forcing passes: the O(h^2) error measured at this
-    resolution (benchmarks/RESULTS.md) is ~2 %; 3 % bounds it."""
-    out = sc_array(phi=0.216, d_over_dx=16, retraction=0.3, mdf=3)
+    """The default forcing (carried, one pass, the retraction calibrated on random arrays at
+    Re = 33.3) on a state it was not calibrated on: Stokes flow through a simple cubic array,
+    phi = 0.216, d/h = 8.2. The calibration holds the random arrays' drag to the converged value
+    within 3 % at d/6.5–10; the same bound holds here (measured -1.7 %, benchmarks/RESULTS.md)."""
+    out = sc_array(phi=0.216, d_over_dx=8)
+    assert out["params"]["converged"] and out["params"]["scheme"] == "carried"
+    assert abs(out["error"]["K_relative"]) < 0.03, out
+
+
+def test_sc_array_matches_zick_homsy_direct():
+    """Uhlmann's direct forcing with three passes, r_d = 0.3 h, at the viscous time-step limit
+    (the Stokes cases' dt): phi = 0.216, d/h = 15.6; the O(h^2) error measured at this resolution
+    (benchmarks/RESULTS.md) is ~2 %; 3 % bounds it."""
+    out = sc_array(phi=0.216, d_over_dx=16, scheme="direct", retraction=0.3, mdf=3)
     assert out["params"]["converged"]
     assert 0.0 < out["error"]["K_relative"] < 0.03, out  # from above, as in the convergence runs below
 
@@ -40,7 +51,7 @@ def test_sc_array_convergence_order(retraction, mdf, expected):
     O(h)), second with the retracted markers and three forcing passes (Breugem 2012). Measured
     (benchmarks/RESULTS.md section 4): 1.26 and 2.35."""
     band = (expected - 0.4, expected + 0.4)
-    runs = [sc_array(phi=0.064, d_over_dx=n, retraction=retraction, mdf=mdf) for n in (6, 8, 12, 16)]
+    runs = [sc_array(phi=0.064, d_over_dx=n, scheme="direct", retraction=retraction, mdf=mdf) for n in (6, 8, 12, 16)]
     err = [r["error"]["K_relative"] for r in runs]
     assert all(e > 0 for e in err), err  # the IB sphere acts larger: K from above
     dx = [r["params"]["d_over_dx"] for r in runs]

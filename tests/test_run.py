@@ -252,7 +252,7 @@ def test_checkpoint_names_are_versioned(tmp_path, cfg, monkeypatch):
         assert np.asarray(f["checkpoint"].attrs["checkpoint_format"]).reshape(-1)[0] == io.CHECKPOINT_FORMAT
         f["checkpoint"].attrs["checkpoint_format"] = 0
     old = sorted(arrays)[0]
-    monkeypatch.setattr(io, "CHECKPOINT_RENAMES", {0: {old: "renamed_field"}, 1: {}})
+    monkeypatch.setattr(io, "CHECKPOINT_RENAMES", {**io.CHECKPOINT_RENAMES, 0: {old: "renamed_field"}})
     renamed, _ = read_checkpoint(tmp_path / "c.h5")
     assert old not in renamed and set(renamed) == set(arrays) - {old} | {"renamed_field"}
     np.testing.assert_array_equal(renamed["renamed_field"], arrays[old])

@@ -23,7 +23,7 @@ TINY = {
     "suspension": (["--spheres", "32", "--d-over-dx", "4.5", "--time", "0.0004"], None),
     "sphere": (["--re", "20", "--d-over-dx", "4", "--box", "3", "--tol", "1e-2", "--mdf", "1"], None),
     "settling": (["--d-over-dx", "4", "--box", "3", "--height", "8"], None),
-    "ten-cate": (["--d-over-dx", "3"], None),
+    "ten-cate": (["--d-over-dx", "3", "--retraction", "0.3"], None),  # below the calibrated table's d/h
     # the three-parameter hard-sphere model: e_n of a head-on impact to 1e-10
     "collision": (["--angle", "0"], lambda v: abs(v["measured"]["en"] - 0.97) < 1e-10),
     # a fixed bed: Ergun's gradient to round-off in the homogeneous interior once the gas is steady

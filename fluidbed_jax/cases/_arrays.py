@@ -24,9 +24,9 @@ from ..ib import IBParams, IBScene, MarkerLayout, Spheres, auto_marker_count, in
 
 
 @functools.lru_cache(maxsize=16)
-def _chunk(grid, dtype_name, scene, viscous, n):
+def _chunk(grid, dtype_name, scene, viscous, n, axes=(0,)):
     dtype = jnp.dtype(dtype_name)
-    step = make_ib_step(grid, dtype, scene, viscous=viscous, poisson="fft", mean_flow_axes=(0,))
+    step = make_ib_step(grid, dtype, scene, viscous=viscous, poisson="fft", mean_flow_axes=axes)
     run = rollout(step, n, lambda s: jnp.mean(s.force[:, 0]))
 
     def chunk(state, params):
@@ -52,16 +52,24 @@ def steady_periodic(
     kernel="roma3",
     retraction=0.0,
     iterations=1,
+    scheme="direct",
     markers=0,
     viscous="explicit",
     dtype="float64",
     cfl=0.3,
+    u_dt_over_h=None,
     viscous_number=0.2,
     tol=1e-5,
     max_steps=200_000,
     chunk=None,
+    body_force=None,
 ):
     """Run fixed spheres in a periodic box to steady state.
+
+    The flow is driven by holding the box-mean x-velocity at ``velocity`` or, with ``body_force``
+    (m/s^2 along x), by that uniform body force (no hold: the setting of a bed, where nothing
+    changes the velocity after the forcing); ``velocity`` then only starts the flow and sets dt,
+    and the result's ``velocity`` is the box-mean x-velocity reached.
 
     Returns a dict with the mean x-force per sphere of the last chunk (N), the step count, ``dt``,
     the wall time to steady state (compile excluded) and the compile time.
@@ -70,15 +78,28 @@ def steady_periodic(
     h = grid.spacing[0]
     dt_dtype = jnp.dtype(dtype)
     n = len(positions)
-    scene = IBScene(n_spheres=n, layout=layout_for(radius, h, retraction, markers), kernel=kernel, iterations=iterations)
+    scene = IBScene(n_spheres=n, layout=layout_for(radius, h, retraction, markers), kernel=kernel, iterations=iterations,
+                    scheme=scheme)
     nu = viscosity / density
     # velocity scale: pore velocity up to a few times U (the fluid squeezes past the spheres)
     umax = 3.0 * abs(velocity)
-    dt = cfl * h / max(umax, 1e-300)
-    if viscous == "explicit":
-        dt = min(dt, viscous_number * h * h / (3.0 * nu))
+    if viscous not in ("explicit", "crank-nicolson"):
+        raise ValueError(f"--viscous {viscous!r}: must be explicit or crank-nicolson")
+    if u_dt_over_h is None:
+        dt = cfl * h / max(umax, 1e-300)
+        if viscous == "explicit":
+            dt = min(dt, viscous_number * h * h / (3.0 * nu))
+        else:
+            dt = min(dt, 10.0 * h * h / nu)
     else:
-        dt = min(dt, 10.0 * h * h / nu)
+        if not 0.0 < u_dt_over_h <= 0.3:
+            raise ValueError(f"--u-dt-over-h {u_dt_over_h}: must be in (0, 0.3] (CFL = 3 U dt/h up to 0.9)")
+        dt = u_dt_over_h * h / abs(velocity)
+        limit = viscous_number / 3.0
+        if viscous == "explicit" and nu * dt / h**2 > limit * (1 + 1e-9):
+            x_max = limit * h * abs(velocity) / nu
+            raise ValueError(f"--u-dt-over-h {u_dt_over_h}: the explicit viscous step needs nu dt / h^2 <= {limit:.4g} "
+                             f"(here {nu * dt / h**2:.4g}), i.e. U dt/h <= {x_max:.4g}; lower it or use --viscous crank-nicolson")
     fluid = zero_state(grid, dt_dtype)
     vel = (jnp.full(grid.component_shape(0), velocity, dt_dtype),) + fluid.vel[1:]
     fluid = type(fluid)(vel=vel, p=fluid.p, tendency=fluid.tendency, time=fluid.time, step=fluid.step)
@@ -89,7 +110,7 @@ def steady_periodic(
         density=jnp.asarray(density, dt_dtype),
         viscosity=jnp.asarray(viscosity, dt_dtype),
         dt=jnp.asarray(dt, dt_dtype),
-        body_force=jnp.zeros(3, dt_dtype),
+        body_force=jnp.asarray([body_force or 0.0, 0.0, 0.0], dt_dtype),
         inflow_velocity=jnp.asarray(0.0, dt_dtype),
         mean_velocity=jnp.asarray([velocity, 0.0, 0.0], dt_dtype),
     )
@@ -98,7 +119,7 @@ def steady_periodic(
         # about a tenth of the slowest viscous relaxation time (L^2 / (4 pi^2 nu)) of the box
         t_relax = max(box) ** 2 / (4 * math.pi**2 * nu)
         chunk = int(min(2000, max(20, 0.1 * t_relax / dt)))
-    fn = _chunk(grid, dt_dtype.name, scene, viscous, chunk)
+    fn = _chunk(grid, dt_dtype.name, scene, viscous, chunk, () if body_force else (0,))
     t0 = time.perf_counter()
     compiled = fn.lower(state, params).compile()
     t_compile = time.perf_counter() - t0
@@ -114,18 +135,25 @@ def steady_periodic(
         history.append(f)
         if not math.isfinite(f):
             raise RuntimeError(f"non-finite sphere force after step {steps}")
-        if prev is not None and abs(f - prev) <= tol * abs(f) and abs(fmean - f) <= tol * abs(f) * 10:
+        u = float(jnp.mean(state.fluid.vel[0]))  # moves only under a body-force drive
+        if (prev is not None and abs(f - prev[0]) <= tol * abs(f) and abs(fmean - f) <= tol * abs(f) * 10
+                and abs(u - prev[1]) <= tol * abs(u)):
             break
-        prev = f
+        prev = (f, u)
     wall = time.perf_counter() - t0
     return {
         "force": np.asarray(state.force[:, 0]),
         "force_mean": float(np.mean(np.asarray(state.force[:, 0]))),
+        "velocity": float(jnp.mean(state.fluid.vel[0])),
         "steps": steps,
         "dt": dt,
         "wall_s": wall,
         "compile_s": t_compile,
         "converged": steps < max_steps,
+        "time_step": {"u_dt_over_h": float(dt * abs(velocity) / h), "cfl": float(3.0 * dt * abs(velocity) / h),
+                      # the run-time CFL number of the steady flow (numerics.max_cfl's measure)
+                      "cfl_steady": float(dt * sum(float(jnp.max(jnp.abs(u))) for u in state.fluid.vel) / h),
+                      "viscous_number": float(nu * dt / h**2), "viscous": viscous},
         "markers_per_sphere": scene.layout.count,
         "d_over_dx": 2 * radius / h,
         "history": history,
@@ -146,17 +174,18 @@ def _tangent_chunk(grid, dtype_name, scene, viscous, n):
     step = make_ib_step(grid, dtype, scene, viscous=viscous, poisson="fft", mean_flow_axes=(0,))
     run = final(step, n)
 
-    def advance(pos, radius, viscosity, fluid_dyn, fluid_static, params, spheres):
+    def advance(pos, radius, viscosity, fluid_dyn, marker_force, fluid_static, params, spheres):
         fluid = eqx.combine(fluid_dyn, fluid_static)
         fp = eqx.tree_at(lambda f: f.viscosity, params.fluid, viscosity)
         sph = Spheres(pos=pos, vel=spheres.vel, omega=spheres.omega)
         state = init_ib_state(fluid, sph, scene, grid, radius)
+        state = eqx.tree_at(lambda s: s.marker_force, state, marker_force)
         state = run(state, IBParams(fluid=fp, radius=radius))
-        return eqx.partition(state.fluid, eqx.is_inexact_array)[0], state.force
+        return eqx.partition(state.fluid, eqx.is_inexact_array)[0], state.marker_force, state.force
 
     def chunk(primals, tangents):
         def one(t):
-            return jax.jvp(lambda *x: advance(*x, *primals[4:]), primals[:4], t)[1]
+            return jax.jvp(lambda *x: advance(*x, *primals[5:]), primals[:5], t)[1]
 
         return jax.vmap(one)(tangents)
 
@@ -187,9 +216,10 @@ def steady_force_jvp(r, d_positions=None, d_radius=None, d_viscosity=None, *, to
     pos = state.spheres.pos
     tz = lambda t, shape: jnp.zeros((K,) + shape, dtype) if t is None else jnp.asarray(t, dtype)  # noqa: E731
     fluid_dyn, fluid_static = eqx.partition(state.fluid, eqx.is_inexact_array)
-    primals = (pos, params.radius, params.fluid.viscosity, fluid_dyn, fluid_static, params, state.spheres)
+    primals = (pos, params.radius, params.fluid.viscosity, fluid_dyn, state.marker_force, fluid_static, params, state.spheres)
     t_fluid = jax.tree_util.tree_map(lambda x: jnp.zeros((K,) + x.shape, x.dtype), fluid_dyn)
-    tangents = [tz(d_positions, pos.shape), tz(d_radius, ()), tz(d_viscosity, ()), t_fluid]
+    t_mf = jnp.zeros((K,) + state.marker_force.shape, dtype)
+    tangents = [tz(d_positions, pos.shape), tz(d_radius, ()), tz(d_viscosity, ()), t_fluid, t_mf]
     fn = _tangent_chunk(grid, jnp.dtype(dtype).name, scene, r["viscous"], r["chunk"])
     t0 = time.perf_counter()
     compiled = fn.lower(primals, tuple(tangents)).compile()
@@ -197,8 +227,8 @@ def steady_force_jvp(r, d_positions=None, d_radius=None, d_viscosity=None, *, to
     t0 = time.perf_counter()
     prev, steps, converged = None, 0, False
     while steps < max_steps:
-        t_fluid, dF = compiled(primals, tuple(tangents))
-        tangents[3] = t_fluid
+        t_fluid, t_mf, dF = compiled(primals, tuple(tangents))
+        tangents[3], tangents[4] = t_fluid, t_mf
         steps += r["chunk"]
         dF = np.asarray(dF)
         if not np.all(np.isfinite(dF)):

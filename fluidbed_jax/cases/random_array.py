@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from ._arrays import steady_periodic
-from ._common import ib_options, require_precision, result
+from ._common import ib_options, require_precision, resolve_retraction, result, time_step_options
 from .sc_array import check_ib_options
 
 OPTIONS = [
@@ -30,7 +30,7 @@ OPTIONS = [
     ("d_over_dx", float, 8.0, "sphere diameter in grid spacings (target; actual reported)"),
     ("seed", int, 0, "random seed of the packing"),
     ("spheres", int, 32, "number of spheres M in the box"),
-] + ib_options("float32", 3, 1e-4)
+] + ib_options("float32", 3, 1e-4) + time_step_options("0.083 (CFL 0.25)")
 
 
 def random_array_positions(m: int, phi: float, seed: int, diameter: float = 1.0, sweeps: int = 400):
@@ -65,8 +65,8 @@ def random_array_positions(m: int, phi: float, seed: int, diameter: float = 1.0,
     return x, L
 
 
-def random_array(phi=0.4, re=35.0, d_over_dx=8.0, seed=0, spheres=32, kernel="roma3", retraction=0.3, mdf=3,
-                 precision="float32", tol=1e-4):
+def random_array(phi=0.4, re=35.0, d_over_dx=8.0, seed=0, spheres=32, kernel="roma3", scheme="carried", retraction=-1.0, mdf=3,
+                 precision="float32", tol=1e-4, u_dt_over_h=0.0, viscous="explicit"):
     from ..closures import beetstra, tang, tenneti
 
     if not 0.0 < phi <= 0.55:
@@ -75,15 +75,17 @@ def random_array(phi=0.4, re=35.0, d_over_dx=8.0, seed=0, spheres=32, kernel="ro
         raise ValueError(f"--re {re}: must be in (0, 500]")
     if not 1 <= spheres <= 2000:
         raise ValueError(f"--spheres {spheres}: must be in [1, 2000]")
-    check_ib_options(d_over_dx, kernel, retraction, mdf)
+    check_ib_options(d_over_dx, kernel, retraction, mdf, scheme)
     require_precision(precision)
     d, rho, U = 1.0, 1.0, 1.0
     mu = rho * U * d / re
     x, L = random_array_positions(spheres, phi, seed, d)
     n = max(8, round(d_over_dx * L / d))
+    retraction = resolve_retraction(retraction, n * d / L, kernel, scheme)
     r = steady_periodic(
         x, d / 2, (L, L, L), (n, n, n), density=rho, viscosity=mu, velocity=U, kernel=kernel,
-        retraction=retraction, iterations=mdf, dtype=precision, tol=tol, cfl=0.25,
+        retraction=retraction, iterations=mdf, scheme=scheme, dtype=precision, tol=tol, cfl=0.25,
+        u_dt_over_h=u_dt_over_h or None, viscous=viscous,
     )
     eps = 1.0 - phi
     norm = 3.0 * math.pi * mu * d * U
@@ -92,7 +94,7 @@ def random_array(phi=0.4, re=35.0, d_over_dx=8.0, seed=0, spheres=32, kernel="ro
     refs = {name: float(fn(eps, re)) for name, fn in (("beetstra", beetstra), ("tenneti", tenneti), ("tang", tang))}
     return result(
         "random-array",
-        {"phi": phi, "re": re, "d_over_dx": r["d_over_dx"], "cells": n, "seed": seed, "spheres": spheres, "kernel": kernel,
+        {"phi": phi, "re": re, "d_over_dx": r["d_over_dx"], "cells": n, "seed": seed, "spheres": spheres, "kernel": kernel, "scheme": scheme, **r["time_step"],
          "retraction": retraction, "mdf": mdf, "markers": r["markers_per_sphere"], "precision": precision,
          "steps": r["steps"], "dt": r["dt"], "converged": r["converged"], "compile_s": r["compile_s"]},
         {"F": F, "F_total": F_total, "F_std_over_spheres": float(np.std(r["force"]) * eps / norm)},

@@ -30,7 +30,7 @@ from ..fluid.step import FluidParams, zero_state
 from ..grid import Grid
 from ..ib import IBScene, MarkerLayout, auto_marker_count
 from ..particles import ParticleParams, faces_from_bc, init_state, particle_scene
-from ._common import ib_options, require_precision, result
+from ._common import ib_options, require_precision, resolve_retraction, result
 from .sc_array import check_ib_options
 
 OPTIONS = [
@@ -39,7 +39,8 @@ OPTIONS = [
     ("ga", float, 20.0, "Galileo number sqrt((rho_p/rho_f - 1) g d^3) / nu"),
     ("box", float, 6.0, "box width in diameters"),
     ("height", float, 14.0, "box height in diameters"),
-] + ib_options("float64", 2, None)
+] + ib_options("float64", 2, None) + [
+    ("u_dt_over_h", float, 0.0, "time step as u dt / h, u the Schiller-Naumann settling speed; 0: 0.2 and the viscous limit")]
 
 
 def schiller_naumann_terminal_re(rho_ratio, ga):
@@ -58,7 +59,8 @@ def haberman_sayre(l):
 
 
 def settling_history(d_over_dx, rho_ratio, ga, box, height, kernel="roma3", retraction=0.3, mdf=2,
-                     precision="float64", max_steps=None, stop_height=4.0, start_height=None):
+                     precision="float64", max_steps=None, stop_height=4.0, start_height=None, scheme="carried",
+                     u_dt_over_h=None):
     """Integrate the settling sphere; no range checks beyond rho_ratio > 1 (the stability map runs it
     outside the validated range).
 
@@ -68,6 +70,10 @@ def settling_history(d_over_dx, rho_ratio, ga, box, height, kernel="roma3", retr
     first chunk with a non-finite value (``info["finite"]`` is then False). The sphere starts at rest
     with its centre ``start_height`` diameters above the floor (default: 2 d below the lid). ``info``
     also holds ``nu``, ``dt``, ``ug``, ``re_sn``, ``cells``, ``H`` and ``compile_s``.
+
+    dt: ``0.2 h / u`` and the viscous limit ``0.067 h^2 / nu`` with ``u`` the Schiller–Naumann
+    settling speed, or with ``u_dt_over_h`` the given ``u dt / h`` (ValueError where the explicit
+    viscous step would need a smaller one, naming the limit).
     """
     if not rho_ratio > 1.0:
         raise ValueError(f"rho_ratio {rho_ratio}: must exceed 1 (a settling sphere)")
@@ -81,11 +87,18 @@ def settling_history(d_over_dx, rho_ratio, ga, box, height, kernel="roma3", retr
     H = g.size[2]
     re_sn = schiller_naumann_terminal_re(rho_ratio, ga)
     u_est = re_sn * nu / d
-    dt = min(0.2 * h / u_est, 0.2 * h * h / (3.0 * nu))
-    ib = IBScene(1, MarkerLayout(auto_marker_count(0.5, h, retraction), retraction), kernel, mdf, "fixed")
+    dt_visc = 0.2 * h * h / (3.0 * nu)
+    if u_dt_over_h is None:
+        dt = min(0.2 * h / u_est, dt_visc)
+    else:
+        dt = u_dt_over_h * h / u_est
+        if dt > dt_visc * (1 + 1e-9):
+            raise ValueError(f"--u-dt-over-h {u_dt_over_h}: the explicit viscous step needs nu dt / h^2 <= 0.0667, "
+                             f"i.e. u dt/h <= {dt_visc * u_est / h:.4g} here (u the Schiller-Naumann settling speed)")
+    ib = IBScene(1, MarkerLayout(auto_marker_count(0.5, h, retraction), retraction), kernel, mdf, "fixed", scheme=scheme)
     x0 = [[box / 2, box / 2, H - 2.0 if start_height is None else start_height]]
     ps = particle_scene(1, g.size, faces_from_bc(g.bc), 0.5, x0)
-    st = init_bed_state(zero_state(g, dtype), init_state(ps, jnp.asarray(x0, dtype)))
+    st = init_bed_state(zero_state(g, dtype), init_state(ps, jnp.asarray(x0, dtype)), ib)
     params = BedParams(
         FluidParams(*(jnp.asarray(v, dtype) for v in (rho, nu * rho, dt, np.zeros(3), 0.0))),
         ParticleParams(0.5, rho_ratio * rho, gravity=(0.0, 0.0, -grav)),
@@ -112,24 +125,26 @@ def settling_history(d_over_dx, rho_ratio, ga, box, height, kernel="roma3", retr
             break
         if z_hist[-1] < stop_height:
             break
-    info = {"nu": nu, "dt": dt, "ug": ug, "re_sn": re_sn, "cells": cells, "H": H, "compile_s": compile_s,
+    info = {"nu": nu, "dt": dt, "ug": ug, "re_sn": re_sn, "u_est": u_est, "cells": cells, "H": H, "compile_s": compile_s,
             "finite": finite}
     return np.asarray(w_hist), np.asarray(z_hist), info
 
 
-def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel="roma3", retraction=0.3, mdf=2,
-             precision="float64"):
+def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel="roma3", scheme="carried", retraction=-1.0,
+             mdf=2, precision="float64", u_dt_over_h=0.0):
     if not MIN_FREE_DENSITY_RATIO <= rho_ratio <= 1e4:
         raise ValueError(f"--rho-ratio {rho_ratio}: must be in [{MIN_FREE_DENSITY_RATIO}, 1e4] (the range measured stable)")
     if not 0.1 <= ga <= 200.0:
         raise ValueError(f"--ga {ga}: must be in [0.1, 200] (steady vertical wake)")
     if not 3.0 <= box <= 20.0 or not 8.0 <= height <= 60.0:
         raise ValueError(f"--box {box} / --height {height}: need 3 <= box <= 20 and 8 <= height <= 60 diameters")
-    check_ib_options(d_over_dx, kernel, retraction, mdf)
+    check_ib_options(d_over_dx, kernel, retraction, mdf, scheme)
     require_precision(precision)
     d = 1.0
+    retraction = resolve_retraction(retraction, round(box * d_over_dx) / box, kernel, scheme)
     t0 = time.perf_counter()
-    w_hist, z_hist, info = settling_history(d_over_dx, rho_ratio, ga, box, height, kernel, retraction, mdf, precision)
+    w_hist, z_hist, info = settling_history(d_over_dx, rho_ratio, ga, box, height, kernel, retraction, mdf, precision,
+                                            scheme=scheme, u_dt_over_h=u_dt_over_h or None)
     nu, dt, ug, re_sn, cells, H, compile_s = (info[k] for k in ("nu", "dt", "ug", "re_sn", "cells", "H", "compile_s"))
     wall = time.perf_counter() - t0 - compile_s
     if not info["finite"]:
@@ -147,7 +162,8 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
     return result(
         "settling",
         {"d_over_dx": d_over_dx, "rho_ratio": rho_ratio, "ga": ga, "box": box, "height": H, "cells": list(cells),
-         "kernel": kernel, "retraction": retraction, "mdf": mdf, "precision": precision, "dt": dt, "steps": len(w_hist),
+         "kernel": kernel, "scheme": scheme, "retraction": retraction, "mdf": mdf, "precision": precision, "dt": dt,
+         "u_dt_over_h": dt * info["u_est"] * d_over_dx, "steps": len(w_hist),
          "compile_s": compile_s},
         {"re_terminal": re_t, "t95": (k95 + 1) * dt * ug / d, "re_change_last_2d": float(re_t / re_hist[k_before] - 1.0)},
         {"re_terminal_schiller_naumann_unbounded": re_sn, "confinement_factor_stokes": haberman_sayre(1.0 / box),
@@ -172,10 +188,12 @@ TEN_CATE_BOX, TEN_CATE_HEIGHT, TEN_CATE_START = 0.100, 0.160, 0.120
 TEN_CATE_OPTIONS = [
     ("experiment", str, "E4", "E1, E2, E3 or E4 (Re 1.5, 4.1, 11.6, 31.9)"),
     ("d_over_dx", float, 8.0, "sphere diameter in grid spacings"),
-] + ib_options("float64", 2, None)
+] + ib_options("float64", 2, None) + [
+    ("u_dt_over_h", float, 0.0, "time step as u dt / h, u the Schiller-Naumann settling speed; 0: 0.2 and the viscous limit")]
 
 
-def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", retraction=0.3, mdf=2, precision="float64"):
+def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", scheme="carried", retraction=-1.0, mdf=2, precision="float64",
+             u_dt_over_h=0.0):
     """A sphere settling in silicon oil at rho_p / rho_f = 1.15–1.17 (ten Cate et al. 2002).
 
     The liquid case of the free-sphere coupling: the density ratio lies below 1.2, where Uhlmann's
@@ -189,8 +207,10 @@ def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", retraction=0.3, mdf
     """
     if experiment not in TEN_CATE:
         raise ValueError(f"--experiment {experiment!r}: must be one of {', '.join(TEN_CATE)}")
-    check_ib_options(d_over_dx, kernel, retraction, mdf)
+    check_ib_options(d_over_dx, kernel, retraction, mdf, scheme)
     require_precision(precision)
+    retraction = resolve_retraction(retraction, round(TEN_CATE_BOX / TEN_CATE_D * d_over_dx) * TEN_CATE_D / TEN_CATE_BOX,
+                                    kernel, scheme)
     rho_f, mu, u_inf = TEN_CATE[experiment]
     d = TEN_CATE_D
     ratio = TEN_CATE_RHO_P / rho_f
@@ -198,7 +218,8 @@ def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", retraction=0.3, mdf
     ga = math.sqrt((ratio - 1.0) * TEN_CATE_G * d**3) / (mu / rho_f)
     t0 = time.perf_counter()
     w, z, info = settling_history(d_over_dx, ratio, ga, TEN_CATE_BOX / d, TEN_CATE_HEIGHT / d, kernel, retraction,
-                                  mdf, precision, stop_height=1.0, start_height=TEN_CATE_START / d)
+                                  mdf, precision, stop_height=1.0, start_height=TEN_CATE_START / d, scheme=scheme,
+                                  u_dt_over_h=u_dt_over_h or None)
     wall = time.perf_counter() - t0 - info["compile_s"]
     if not info["finite"]:
         raise RuntimeError(f"ten-cate {experiment}: non-finite sphere velocity after {len(w)} steps")
@@ -210,8 +231,8 @@ def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", retraction=0.3, mdf
     return result(
         "ten-cate",
         {"experiment": experiment, "d_over_dx": d_over_dx, "rho_ratio": ratio, "ga": ga, "cells": list(info["cells"]),
-         "kernel": kernel, "retraction": retraction, "mdf": mdf, "precision": precision,
-         "dt": info["dt"] * d / u_unit, "steps": len(w), "compile_s": info["compile_s"]},
+         "kernel": kernel, "scheme": scheme, "retraction": retraction, "mdf": mdf, "precision": precision,
+         "dt": info["dt"] * d / u_unit, "u_dt_over_h": info["dt"] * info["u_est"] * d_over_dx, "steps": len(w), "compile_s": info["compile_s"]},
         {"u_max": float(speed[k]), "t_u_max": float(t[k]), "re_max": float(speed[k] * d * rho_f / mu), "z_at": z_at},
         {"u_inf": u_inf, "re": u_inf * d * rho_f / mu, "source": "ten Cate et al. (2002), Phys. Fluids 14, 4012"},
         {"u_max_relative": float(speed[k] / u_inf - 1.0)},

@@ -49,13 +49,15 @@ OPTIONS = [
     ("spheres", int, 64, "number of spheres M in the box"),
     ("seed", int, 0, "random seed of the start"),
     ("time", float, 0.2, "simulated time (s); the mean is taken over its second half"),
-    ("dt", float, 1e-5, "time step (s), as in the paper"),
+    ("dt", float, 0.0, "time step (s); 0: 1e-5 s as in the paper, or from --u-dt-over-h"),
+    ("u_dt_over_h", float, 0.0, "time step as U_s dt / h, U_s the superficial slip velocity (excludes --dt)"),
 ] + ib_options("float32", 1, None)
 
 D, RHO_P, RHO_F, MU, G = 1e-3, 1000.0, 1.2, 1.8e-5, 9.81
 
 
-def suspension_config(phi, re, d_over_dx, spheres, seed, dt, steps, kernel, retraction, mdf, precision, chunk=500):
+def suspension_config(phi, re, d_over_dx, spheres, seed, dt, steps, kernel, retraction, mdf, precision, chunk=500,
+                      scheme="carried"):
     """The config dict of the suspension and the start positions (m)."""
     x, L = random_array_positions(spheres, phi, seed, D)
     n = max(8, round(d_over_dx * L / D))
@@ -69,7 +71,7 @@ def suspension_config(phi, re, d_over_dx, spheres, seed, dt, steps, kernel, retr
         "initial": {"kind": "uniform", "velocity": [0.0, 0.0, u_s]},
         "particles": {"count": spheres, "diameter": D, "density": RHO_P, "motion": "free", "init": "file",
                       "gravity": [0.0, 0.0, -G], "hold_mean_velocity": True},
-        "ib": {"kernel": kernel, "retraction": retraction, "iterations": mdf},
+        "ib": {"kernel": kernel, "scheme": scheme, "iterations": mdf, **({"retraction": retraction} if retraction >= 0 else {})},
     }
     return cfg, x
 
@@ -90,8 +92,8 @@ def _series_chunk(scene, n):
     return jax.jit(rollout(make_step(scene), n, observe))
 
 
-def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, dt=1e-5, kernel="roma3", retraction=0.3,
-               mdf=1, precision="float32"):
+def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, dt=0.0, kernel="roma3", scheme="carried",
+               retraction=-1.0, mdf=1, precision="float32", u_dt_over_h=0.0):
     import fluidbed_jax as fb
     from ..closures import beetstra, tang, tenneti
 
@@ -101,14 +103,24 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
         raise ValueError(f"--re {re}: must be in (0, 300]")
     if not 2 <= spheres <= 2000:
         raise ValueError(f"--spheres {spheres}: must be in [2, 2000]")
+    if dt and u_dt_over_h:
+        raise ValueError(f"--dt {dt} and --u-dt-over-h {u_dt_over_h}: give one of them")
+    if u_dt_over_h:
+        if not 0.0 < u_dt_over_h <= 0.3:
+            raise ValueError(f"--u-dt-over-h {u_dt_over_h}: must be in (0, 0.3]")
+        x0, L0 = random_array_positions(spheres, phi, seed, D)
+        h0 = L0 / max(8, round(d_over_dx * L0 / D))
+        dt = u_dt_over_h * h0 / (re * MU / (RHO_F * D))
+    dt = dt or 1e-5
     if not (time > 0 and dt > 0 and time / dt >= 20):
         raise ValueError(f"--time {time} --dt {dt}: need time, dt > 0 and at least 20 steps")
-    check_ib_options(d_over_dx, kernel, retraction, mdf)
+    check_ib_options(d_over_dx, kernel, retraction, mdf, scheme)
     require_precision(precision)
     steps = int(round(time / dt))
     chunk = min(500, steps // 2)
     steps = chunk * max(2, -(-steps // chunk))
-    cfg_dict, x = suspension_config(phi, re, d_over_dx, spheres, seed, dt, steps, kernel, retraction, mdf, precision, chunk)
+    cfg_dict, x = suspension_config(phi, re, d_over_dx, spheres, seed, dt, steps, kernel, retraction, mdf, precision, chunk,
+                                    scheme)
     with tempfile.TemporaryDirectory() as tmp:  # the start positions go through the config as a file
         path = Path(tmp) / "positions.npy"
         np.save(path, x)
@@ -150,7 +162,8 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
     return result(
         "suspension",
         {"phi": phi, "re": re, "d_over_dx": float(D / cfg.spacing[0]), "cells": cfg.domain.cells[0], "spheres": spheres,
-         "seed": seed, "time": steps * dt, "dt": dt, "steps": steps, "kernel": kernel, "retraction": retraction, "mdf": mdf,
+         "seed": seed, "time": steps * dt, "dt": dt, "steps": steps, "kernel": kernel, "scheme": scheme, "retraction": cfg.ib.retraction, "mdf": mdf,
+         "u_dt_over_h": dt * (re * MU / (RHO_F * D)) / cfg.spacing[0], "viscous_number": MU / RHO_F * dt / cfg.spacing[0] ** 2,
          "precision": precision, "box_over_d": cfg.domain.size[0] / D, "compile_s": t_compile},
         {"F": F, "F_standard_error": se, "force_over_weight": f_total / weight, "ratio_eq1": ratio_eq1,
          "ratio_drag": ratio_eq1, "ratio_model_a": eps * ratio_eq1 + phi,

@@ -100,17 +100,34 @@ def project(vel, params: FluidParams, grid: Grid, solver: PressureSolver):
     return vel, phi
 
 
+def hold_mean_flow(vel, params: FluidParams, mean_flow_axes=()):
+    """For each axis in ``mean_flow_axes`` (periodic), a uniform shift of that component that sets
+    its box mean to ``params.mean_velocity``: a fixed superficial velocity, equivalent to a uniform
+    body force ``(U_target - <u>) / dt`` adjusted every step."""
+    if not mean_flow_axes:
+        return vel
+    vel = list(vel)
+    for a in mean_flow_axes:
+        vel[a] = vel[a] + (params.mean_velocity[a].astype(vel[a].dtype) - jnp.mean(vel[a]))
+    return tuple(vel)
+
+
 def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: str = "dense", mean_flow_axes=()):
     """The step split in two, so that forcing (the immersed boundary) can act in between.
 
     Returns ``(predict, correct)``:
 
-    * ``predict(state, params) -> (vel_star, H)``: the predicted velocity (boundary faces set) and the
-      explicit tendency to keep for Adams–Bashforth;
-    * ``correct(vel_star, H, state, params) -> FluidState``: projection, pressure update and, for each
-      axis in ``mean_flow_axes`` (periodic axes only), a uniform shift that holds the box-mean velocity
-      at ``params.mean_velocity`` — a fixed superficial velocity, equivalent to a uniform body force
-      ``(U_target - <u>)/dt`` adjusted every step.
+    * ``predict(state, params, forcing=None) -> (vel_star, H)``: the predicted velocity (boundary
+      faces set) and the explicit tendency to keep for Adams–Bashforth. ``forcing`` (a MAC tuple,
+      m/s^2, or ``None``) is added to the right-hand side as it is at this step (not extrapolated,
+      not kept in ``H``), inside the Crank–Nicolson solve, so that a steady state satisfies
+      ``H + nu L u - grad p / rho + forcing = 0`` whatever ``dt`` (the carried IB force);
+    * ``correct(vel_star, H, state, params, hold=True) -> FluidState``: projection, pressure update
+      and, with ``hold``, the mean-flow hold :func:`hold_mean_flow` after the projection.
+      A forcing that needs the hold to act before it (the carried immersed-boundary scheme, whose
+      steady state would otherwise see the hold's shift as a marker slip of ``g dt``) calls
+      ``hold_mean_flow`` itself and passes ``hold=False``; the projection of a periodic field keeps
+      its mean, so both orders drive the same box-mean velocity.
     """
     if viscous not in VISCOUS_SCHEMES:
         raise ValueError(f"viscous scheme {viscous!r}; allowed: {VISCOUS_SCHEMES}")
@@ -122,7 +139,7 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
     if viscous == "crank-nicolson":
         helmholtz = tuple(FastDiagSolver.from_matrices(velocity_line_matrices(grid, c), dtype) for c in range(3))
 
-    def predict(state: FluidState, params: FluidParams):
+    def predict(state: FluidState, params: FluidParams, forcing=None):
         dt = params.dt
         H, lap = explicit_tendency(state.vel, params, grid, include_viscous=helmholtz is None)
         first = state.step == 0
@@ -130,12 +147,14 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         a0 = jnp.where(first, 0.0, -0.5).astype(dtype)
         nu = params.viscosity / params.density
         u_in = params.inflow_at(params.time_origin.astype(dtype) + (state.step + 1).astype(dtype) * dt)
-        def explicit_rhs(h1, h0, grad_p):  # AB2 of the explicit terms minus the old pressure gradient
-            return a1 * h1 + a0 * h0 - grad_p / params.density
+        def explicit_rhs(h1, h0, grad_p, f=None):  # AB2 of the explicit terms minus the old pressure gradient
+            r = a1 * h1 + a0 * h0 - grad_p / params.density
+            return r if f is None else r + f
 
         vel = []
         for c in range(3):
-            rhs = explicit_rhs(H[c], state.tendency[c], ops.gradient(state.p, c, grid))
+            f_c = None if forcing is None else forcing[c]
+            rhs = explicit_rhs(H[c], state.tendency[c], ops.gradient(state.p, c, grid), f_c)
             if helmholtz is not None:
                 u = state.vel[c] + helmholtz[c].solve(dt * (rhs + nu * lap[c]), 1.0, -0.5 * nu * dt)
                 vel.append(ops.apply_velocity_bc(u, c, grid, u_in))
@@ -146,7 +165,8 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
             u = ops.apply_velocity_bc(state.vel[c] + dt * rhs, c, grid, u_in, outflow=False)
             for face, src in ops.outflow_faces(grid, c):
                 u0, h1, h0 = (ops.take(x, c, src, src + 1) for x in (state.vel[c], H[c], state.tendency[c]))
-                plane = u0 + dt * explicit_rhs(h1, h0, ops.gradient_at(state.p, c, grid, src))
+                f1 = None if f_c is None else ops.take(f_c, c, src, src + 1)
+                plane = u0 + dt * explicit_rhs(h1, h0, ops.gradient_at(state.p, c, grid, src), f1)
                 start = [0, 0, 0]
                 start[c] = face
                 u = jax.lax.dynamic_update_slice(u, plane, tuple(start))
@@ -154,13 +174,10 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
         # computed once into memory (the guard, step >= 0, is always true): fluidbed_jax._fusion
         return materialised(tuple(vel), state.step >= 0), H
 
-    def correct(vel, H, state: FluidState, params: FluidParams) -> FluidState:
+    def correct(vel, H, state: FluidState, params: FluidParams, hold: bool = True) -> FluidState:
         vel, phi = project(vel, params, grid, solver)
-        if mean_flow_axes:
-            vel = list(vel)
-            for a in mean_flow_axes:
-                vel[a] = vel[a] + (params.mean_velocity[a].astype(dtype) - jnp.mean(vel[a]))
-            vel = tuple(vel)
+        if hold:
+            vel = hold_mean_flow(vel, params, mean_flow_axes)
         # time = origin + step * dt (not a running sum, which drifts by ~1e-5 over 1e4 float32 steps).
         step_next = state.step + 1
         time = params.time_origin.astype(dtype) + step_next.astype(dtype) * params.dt

@@ -18,17 +18,22 @@ velocity; prescribed spheres then advance by ``v dt`` (exact for uniform transla
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import equinox as eqx
 import jax.numpy as jnp
 
-from ..fluid.step import FluidParams, FluidState, make_fluid_stages
+from ..fluid.step import FluidParams, FluidState, hold_mean_flow, make_fluid_stages
 from ..grid import Grid
 from .forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
 from .markers import MarkerLayout
-from .transfer import TRANSFERS, make_stencils, resolve_transfer
+from .transfer import TRANSFERS, make_stencils, resolve_transfer, spread_all
 
 MOTIONS = ("fixed", "prescribed")
+# "carried": the last step's marker forces enter the predictor, and ``iterations`` passes of direct
+# forcing correct the rest of the slip (dt-free steady state); "direct": ``iterations`` passes of
+# Uhlmann's direct forcing with no memory (slip at a steady state proportional to dt)
+SCHEMES = ("carried", "direct")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,8 +46,11 @@ class IBScene:
     iterations: int = 1
     motion: str = "fixed"
     transfer: str = "xla"
+    scheme: str = "direct"
 
     def __post_init__(self):
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"IB scheme {self.scheme!r}; allowed: {', '.join(SCHEMES)}")
         if self.motion not in MOTIONS:
             raise ValueError(f"sphere motion {self.motion!r}; allowed: {MOTIONS}")
         if self.iterations < 1:
@@ -61,12 +69,15 @@ class Spheres(eqx.Module):
 
 class IBState(eqx.Module):
     """Fluid + spheres. ``force``/``torque``: the fluid's force (N) and torque (N m) on each sphere
-    during the last step; ``stencils``: precomputed for fixed scenes, else ``None``."""
+    during the last step; ``marker_force``: ``(N * N_L, 3)`` the last step's force per unit mass at
+    each marker (m/s^2; the carried scheme's memory, attached to the marker, so it moves with its
+    sphere); ``stencils``: precomputed for fixed scenes, else ``None``."""
 
     fluid: FluidState
     spheres: Spheres
     force: jnp.ndarray
     torque: jnp.ndarray
+    marker_force: jnp.ndarray
     stencils: tuple | None = None
 
 
@@ -91,47 +102,86 @@ def init_ib_state(fluid: FluidState, spheres: Spheres, scene: IBScene, grid: Gri
         off = marker_offsets(scene.layout, radius, uniform_spacing(grid), dtype=dtype)
         X, _ = marker_kinematics(spheres.pos, spheres.vel, spheres.omega, off)
         stencils = make_stencils(X, grid, scene.kernel)
-    return IBState(fluid=fluid, spheres=spheres, force=zeros, torque=zeros, stencils=stencils)
+    mf = jnp.zeros((scene.n_spheres * scene.layout.count, 3), dtype)
+    return IBState(fluid=fluid, spheres=spheres, force=zeros, torque=zeros, marker_force=mf, stencils=stencils)
 
 
-def make_ib_stage(grid: Grid, dtype, scene: IBScene):
-    """The immersed-boundary stage shared by every sphere motion (fixed, prescribed, free).
+def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
+    """The fluid prediction and the immersed-boundary forcing, shared by every sphere motion.
 
-    Returns ``stage(vel, pos, vel_p, omega, radius, fluid_params, stencils=None) -> (vel, F_IB, T_IB)``:
-    the markers of spheres at ``pos`` (N, 3) forced toward the rigid velocity ``vel_p + omega x r``
-    (direct forcing, ``scene.iterations`` passes) on the predicted velocity ``vel``; ``F_IB``,
-    ``T_IB`` (N, 3) the force (N) and torque (N m) of the gas on each sphere from the forcing.
+    Returns ``stage(predict, pos, vel_p, omega, radius, fluid_params, marker_force, stencils=None) ->
+    (vel, H, F_IB, T_IB, marker_force)``. ``predict(forcing) -> (vel, H)`` is the fluid prediction
+    (:func:`fluidbed_jax.fluid.step.make_fluid_stages`) with an extra right-hand side ``forcing``
+    (a MAC tuple or ``None``). The markers of spheres at ``pos`` (N, 3) are forced toward the rigid
+    velocity ``vel_p + omega x r``; ``F_IB``, ``T_IB`` (N, 3) are the force (N) and torque (N m) of
+    the gas on each sphere from the forcing, and ``marker_force`` the markers' force per unit mass
+    (m/s^2) of this step.
+
+    * ``scene.scheme == "direct"``: the prediction without forcing, then ``scene.iterations``
+      passes of direct forcing; the input ``marker_force`` is not read.
+    * ``"carried"``: the input ``marker_force`` (the last step's) is spread at the markers' present
+      positions and enters the prediction's right-hand side (inside the Crank–Nicolson solve where
+      there is one), then ``hold`` (the mean-flow hold, if given) acts, then ``scene.iterations``
+      passes of direct forcing remove the remaining slip; the new marker force is the carried one
+      plus the passes' correction. At a steady state the correction vanishes, so the velocity the
+      step ends with meets the markers' velocity exactly, whatever ``dt``: the steady force does
+      not depend on the time step.
+
     ``stencils``: precomputed (fixed spheres), or ``None`` to build them from the markers.
     """
     h = uniform_spacing(grid)
+    carried = scene.scheme == "carried"
 
-    def stage(vel, pos, vel_p, omega, radius, fp: FluidParams, stencils=None):
+    def stage(predict, pos, vel_p, omega, radius, fp: FluidParams, marker_force, stencils=None):
         off = marker_offsets(scene.layout, radius, h, dtype=dtype)
         X, V = marker_kinematics(pos, vel_p, omega, off)
         if stencils is None:
             stencils = make_stencils(X, grid, scene.kernel, resolve_transfer(scene.transfer))
         dvl = scene.layout.marker_volume(radius, h)
+        forcing = spread_all(marker_force * (dvl / h**3), stencils, grid) if carried else None
+        vel, H = predict(forcing)
+        if hold is not None:
+            vel = hold(vel, fp)
         vel, incr = direct_forcing(vel, stencils, V, scene.iterations, dvl / h**3, grid)
+        if carried:
+            incr = incr + fp.dt * marker_force
         force, torque = sphere_force_torque(incr, off, scene.n_spheres, dvl, fp.density, fp.dt)
-        return vel, force, torque
+        return vel, H, force, torque, incr / fp.dt
 
     return stage
+
+
+def make_held_ib_stage(grid: Grid, dtype, scene: IBScene, mean_flow_axes=()):
+    """The IB stage and where the mean-flow hold goes: ``(stage, hold_after_projection)``.
+
+    The direct scheme keeps the hold after the projection; the carried scheme applies it inside the
+    stage, after the carried force and before the correcting passes, so that the hold's uniform
+    shift is not left at the markers as a slip.
+    """
+    if scene.scheme == "carried" and mean_flow_axes:
+        hold = functools.partial(_hold, axes=tuple(mean_flow_axes))
+        return make_ib_stage(grid, dtype, scene, hold=hold), False
+    return make_ib_stage(grid, dtype, scene), True
+
+
+def _hold(vel, fp, axes):
+    return hold_mean_flow(vel, fp, axes)
 
 
 def make_ib_step(grid: Grid, dtype, scene: IBScene, *, viscous="explicit", poisson="dense", mean_flow_axes=()):
     """``step(state: IBState, params: IBParams) -> IBState``, pure and jit-able."""
     predict, correct = make_fluid_stages(grid, dtype, viscous=viscous, poisson=poisson, mean_flow_axes=mean_flow_axes)
-    ib_stage = make_ib_stage(grid, dtype, scene)
+    ib_stage, hold_after = make_held_ib_stage(grid, dtype, scene, mean_flow_axes)
 
     def step(state: IBState, params: IBParams) -> IBState:
         fp = params.fluid
         sph = state.spheres
-        vel, H = predict(state.fluid, fp)
         stencils = state.stencils if scene.motion == "fixed" else None
-        vel, force, torque = ib_stage(vel, sph.pos, sph.vel, sph.omega, params.radius, fp, stencils)
-        fluid = correct(vel, H, state.fluid, fp)
+        vel, H, force, torque, mf = ib_stage(lambda f: predict(state.fluid, fp, f), sph.pos, sph.vel, sph.omega,
+                                             params.radius, fp, state.marker_force, stencils)
+        fluid = correct(vel, H, state.fluid, fp, hold=hold_after)
         if scene.motion == "prescribed":
             sph = Spheres(pos=sph.pos + fp.dt * sph.vel, vel=sph.vel, omega=sph.omega)
-        return IBState(fluid=fluid, spheres=sph, force=force, torque=torque, stencils=state.stencils)
+        return IBState(fluid=fluid, spheres=sph, force=force, torque=torque, marker_force=mf, stencils=state.stencils)
 
     return step

@@ -1,0 +1,69 @@
+"""The momentum of the fluid inside each sphere, integrated on the grid (Kempe & Fröhlich 2012).
+
+The force of the fluid on a sphere is the IB force plus the rate of change of the momentum of the
+fluid inside it (Uhlmann 2005, Eqs. 13–14): ``F_p = -rho_f sum_l F_l dV_l + rho_f d/dt int_{V_p} u dV``.
+Estimating the integral by the rigid-body value ``V_p v_p`` is unstable below ``rho_p / rho_f ~ 1.2``;
+integrating it on the grid, as Kempe & Fröhlich (J. Comput. Phys. 231, 2012) do, stays stable for
+light spheres, because the part of the forcing that only accelerates the inner fluid cancels
+against it whatever the forcing did.
+
+Each velocity point ``x`` is weighted by a smoothed indicator ``alpha = clip((R - |x - x_p|) / h +
+1/2, 0, 1)`` (a linear ramp one spacing wide across the surface; the weights sum to the sphere's
+volume to O(h^2)) in a window of ``W^3`` points around each sphere, ``W`` static from the largest
+radius. Periodic axes wrap; points beyond a wall carry no fluid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+from ..grid import Grid
+
+
+def make_inner_integral(grid: Grid, radius_max: float):
+    """``inner(vel, pos, radius) -> (momentum, angular)``, both ``(N, 3)``: ``int alpha u dV`` and
+    ``int alpha (x - x_p) x u dV`` (m^4/s and m^5/s; times ``rho_f`` a momentum and an angular
+    momentum) of the velocity ``vel`` (a MAC tuple) around spheres at ``pos`` (N, 3)."""
+    h = grid.spacing[0]
+    W = int(math.ceil(2.0 * radius_max / h)) + 3
+    k = jnp.arange(W)
+
+    def component(u, c, pos, radius):
+        shape = grid.component_shape(c)
+        off = jnp.asarray([0.0 if a == c else 0.5 for a in range(3)], pos.dtype)
+        corner = jnp.floor((pos - radius_max) / h - off[None, :]).astype(jnp.int32) - 1  # (N, 3)
+        idx = corner[:, :, None] + k[None, None, :]  # (N, 3, W), unwrapped point indices
+        valid = []
+        cols = []
+        for a in range(3):
+            i = idx[:, a]
+            if grid.periodic(a):
+                cols.append(jnp.mod(i, shape[a]))
+                valid.append(jnp.ones(i.shape, bool))
+            else:
+                ok = (i >= 0) & (i < shape[a])
+                cols.append(jnp.clip(i, 0, shape[a] - 1))
+                valid.append(ok)
+        win = u[cols[0][:, :, None, None], cols[1][:, None, :, None], cols[2][:, None, None, :]]  # (N, W, W, W)
+        mask = valid[0][:, :, None, None] & valid[1][:, None, :, None] & valid[2][:, None, None, :]
+        rel = [(idx[:, a].astype(pos.dtype) + off[a]) * h - pos[:, a:a + 1] for a in range(3)]  # (N, W) each
+        r = (rel[0][:, :, None, None], rel[1][:, None, :, None], rel[2][:, None, None, :])
+        dist = jnp.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
+        alpha = jnp.where(mask, jnp.clip((radius - dist) / h + 0.5, 0.0, 1.0), 0.0)
+        wu = alpha * win * h**3
+        return jnp.sum(wu, axis=(1, 2, 3)), tuple(jnp.sum(wu * r[a], axis=(1, 2, 3)) for a in range(3))
+
+    def inner(vel, pos, radius):
+        mom, first = [], []
+        for c in range(3):
+            m, f = component(vel[c], c, pos, radius)
+            mom.append(m)
+            first.append(f)  # first[c][a] = int alpha r_a u_c
+        mom = jnp.stack(mom, axis=-1)
+        # (r x u)_x = r_y u_z - r_z u_y, ...
+        ang = jnp.stack([first[2][1] - first[1][2], first[0][2] - first[2][0], first[1][0] - first[0][1]], axis=-1)
+        return mom, ang
+
+    return inner
