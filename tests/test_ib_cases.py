@@ -31,13 +31,15 @@ def test_settling_sphere_terminal_velocity(rho_ratio):
 
 @pytest.mark.slow
 def test_ten_cate_settling_in_liquid_converges_toward_the_experiment():
-    """A sphere settling in silicon oil at rho_p / rho_f = 1.17 (ten Cate et al. 2002, E4, Re 32): the
-    free-sphere coupling stays stable below the ~1.2 of the explicit rigid-body form, its peak speed is
-    below the measured terminal speed by the IB's drag excess (d/6: -9.3 %, d/8: -7.4 %, d/12: -6.2 %,
-    benchmarks/RESULTS.md), within the 10 % band at d/8, and closer at the finer grid."""
+    """A sphere settling in silicon oil at rho_p / rho_f = 1.17 (ten Cate et al. 2002, E4, Re 32) with
+    the default forcing (carried, the inner fluid integrated on the grid, the calibrated retraction):
+    the free-sphere coupling stays stable below the ~1.2 of the explicit rigid-body form, and its peak
+    speed approaches the measured terminal speed from above as the grid is refined (measured +7.1 %
+    at d/6, +2.9 % at d/8, benchmarks/RESULTS.md section 26): within the 3 % the calibration aims at
+    by d/8, and closer than at d/6."""
     from fluidbed_jax.cases.settling import ten_cate
 
     e6 = ten_cate("E4", d_over_dx=6.0)["error"]["u_max_relative"]
     e8 = ten_cate("E4", d_over_dx=8.0)["error"]["u_max_relative"]
-    assert -0.10 < e8 < 0.0, e8
+    assert abs(e8) < 0.03, e8
     assert abs(e8) < abs(e6) < 0.12, (e6, e8)
