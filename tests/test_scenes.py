@@ -131,12 +131,14 @@ def test_escape_through_outflow_is_an_error(tmp_path):
 
 @pytest.mark.slow
 def test_sphere_at_the_outflow_is_an_error(tmp_path):
-    """Direct forcing at the outflow is refused: a sphere whose markers' kernel support (R - 0.3 h +
-    1.5 h for roma3) reaches the open top stops the run; one 0.6 h further down, out of reach, does not."""
+    """Forcing at the outflow is refused: a sphere whose markers' kernel support (R - 0.3 h + 1.5 h
+    for roma3 with the retraction set to 0.3 h) reaches the open top stops the run; one 0.6 h
+    further down, out of reach, does not."""
     h, R, H = 0.004 / 24, 5e-4, 0.008
     x = np.array([[0.0012, 0.0015, H - R - 1.6 * h], [0.0028, 0.0015, H - R - 1.0 * h]])  # 0.6 h apart
     np.save(tmp_path / "x.npy", x)
-    cfg = _cfg(particles={"count": 2, "init": "file", "positions_file": str(tmp_path / "x.npy")}, run={"steps": 10})
+    cfg = _cfg(particles={"count": 2, "init": "file", "positions_file": str(tmp_path / "x.npy")}, run={"steps": 10},
+               ib={"retraction": 0.3})
     with pytest.raises(fb.simulate.SimulationError, match=r"sphere\(s\) \[1\] left the box or came within"):
         fb.run(cfg, tmp_path / "o.h5")
 

@@ -18,7 +18,7 @@ TINY = {
     # second order in space: 2.5e-3 at n = 16 (1.0e-2 at 8, 6.4e-4 at 32)
     "taylor-green": ([], lambda v: v["error"]["relative_l2"] < 4e-3),
     "duct": (["--aspect", "0", "--n", "8"], lambda v: v["measured"]["mean_velocity_ratio"] == pytest.approx(1 + 2 / 64, rel=1e-8)),
-    "sc-array": (["--d-over-dx", "4", "--tol", "1e-3", "--mdf", "1"], None),
+    "sc-array": (["--d-over-dx", "4.5", "--tol", "1e-3", "--mdf", "1"], None),  # d/h 4.47: in the calibrated table
     "random-array": (["--spheres", "4", "--d-over-dx", "4", "--tol", "1e-2", "--mdf", "1"], None),
     "suspension": (["--spheres", "32", "--d-over-dx", "4.5", "--time", "0.0004"], None),
     "sphere": (["--re", "20", "--d-over-dx", "4", "--box", "3", "--tol", "1e-2", "--mdf", "1"], None),
