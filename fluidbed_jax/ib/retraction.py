@@ -8,8 +8,9 @@ carried scheme holds no-slip at the shell exactly at a steady state, whatever ``
 drag depends only on where the shell sits: moving the markers inward by ``r_d`` grid spacings
 corrects the effective diameter. ``r_d`` is calibrated per ``d/h`` so that the steady drag of static
 random arrays (phi = 0.437, Re = 33.3, 64 spheres, three packings, roma3, float32) equals the
-grid-converged drag, extrapolated from resolutions up to the finest in :data:`SOURCE`; the table is
-interpolated linearly in ``d/h`` and no value is given outside it.
+grid-converged drag, 0.980 x Beetstra (Richardson extrapolation of r_d = 0.3 h runs at d/9.9, 13.9
+and 20, apparent order 2.5; see :data:`SOURCE`). The table is interpolated linearly in ``d/h`` and
+no value is given outside it.
 """
 
 from __future__ import annotations
