@@ -6,6 +6,8 @@ needs, whatever ``dt``. With Uhlmann's direct forcing (no memory) the marker sli
 is ``dt`` times the explicit tendency at the markers, so the force changes with ``dt``.
 """
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -24,7 +26,11 @@ BOX, CELLS = (3.0, 2.4, 2.4), (15, 12, 12)
 @pytest.fixture(scope="module", params=[("carried", "explicit"), ("carried", "crank-nicolson"), ("direct", "explicit")],
                 ids=["carried", "carried-crank-nicolson", "direct"])
 def steady(request):
-    scheme, viscous = request.param
+    return _steady(*request.param)
+
+
+@functools.lru_cache(maxsize=None)
+def _steady(scheme, viscous):
     return steady_periodic(POS, 0.5, BOX, CELLS, density=1.0, viscosity=0.1, velocity=1.0, retraction=0.3,
                            iterations=1, scheme=scheme, viscous=viscous, dtype="float64", u_dt_over_h=0.08, tol=1e-9,
                            max_steps=40_000, chunk=200)
@@ -62,9 +68,7 @@ def test_one_step_at_another_dt_keeps_the_steady_force(steady):
 def test_explicit_and_crank_nicolson_reach_one_steady_force():
     """Both viscous schemes solve the same steady discrete equations, so the carried scheme's steady
     force is the same with either (to the 1e-9 convergence of the steady state)."""
-    f = [steady_periodic(POS, 0.5, BOX, CELLS, density=1.0, viscosity=0.1, velocity=1.0, retraction=0.3, iterations=1,
-                         scheme="carried", viscous=v, dtype="float64", u_dt_over_h=0.08, tol=1e-9, max_steps=40_000,
-                         chunk=200)["force"] for v in ("explicit", "crank-nicolson")]
+    f = [_steady("carried", v)["force"] for v in ("explicit", "crank-nicolson")]
     np.testing.assert_allclose(f[1], f[0], rtol=1e-7)
 
 
