@@ -11,7 +11,10 @@ inner fluid):
    forcing of step n accelerates the inner fluid from ``v^{n-1}`` to ``v^n``, so ``F_IB`` holds
    ``-rho_f V_p (v^n - v^{n-1}) / dt``, which the lagged term cancels: unlike the form
    ``(rho_p - rho_f) V_p dv/dt = ...`` of Uhlmann (2005), unstable below ``rho_p/rho_f ~ 1.2``, no
-   factor ``1 / (rho_p/rho_f - 1)`` amplifies errors. Measured bounded and accurate down to
+   factor ``1 / (rho_p/rho_f - 1)`` amplifies errors. That is the direct scheme's estimate; with the
+   carried scheme (``ib.scheme = "carried"``) the lagged term no longer cancels the inner fluid's
+   share of the IB force and light spheres diverge, so there the inner fluid's momentum change over
+   the step is integrated on the grid (:mod:`fluidbed_jax.ib.inner`, Kempe & Fröhlich 2012). Measured bounded and accurate down to
    ``rho_p/rho_f = 1.02`` (a settling sphere, benchmarks/stability.py) and against the liquid
    experiments of ten Cate et al. (2002) at 1.16 (``fluidbed validate ten-cate``); the gas beds have ~830;
 4. Newton–Euler with collisions over the resolver's substeps (:mod:`fluidbed_jax.particles`), with the

@@ -159,13 +159,9 @@ def make_held_ib_stage(grid: Grid, dtype, scene: IBScene, mean_flow_axes=()):
     shift is not left at the markers as a slip.
     """
     if scene.scheme == "carried" and mean_flow_axes:
-        hold = functools.partial(_hold, axes=tuple(mean_flow_axes))
+        hold = functools.partial(hold_mean_flow, mean_flow_axes=tuple(mean_flow_axes))
         return make_ib_stage(grid, dtype, scene, hold=hold), False
     return make_ib_stage(grid, dtype, scene), True
-
-
-def _hold(vel, fp, axes):
-    return hold_mean_flow(vel, fp, axes)
 
 
 def make_ib_step(grid: Grid, dtype, scene: IBScene, *, viscous="explicit", poisson="dense", mean_flow_axes=()):
