@@ -1,11 +1,14 @@
 """The DNS pressure gradient through the paper's packed bed, fixed spheres, against Ergun and Beetstra.
 
     python benchmarks/packed_bed_dns.py [--config configs/paper_bed_d6.5.toml] [--d-over-dx 6.5 9.75]
-        [--u0 0.05 0.25] [--mdf 1] [--steps 800] [--height 0.0268] [--out benchmarks/results/packed_bed_dns.jsonl]
+        [--u0 0.05 0.25] [--mdf 1] [--scheme carried] [--steps 800] [--height 0.0268]
+        [--out benchmarks/results/packed_bed_dns.jsonl]
 
 The config's packing (``particles.init = "packed"``: its cached settled bed, 2000 spheres) is held
 fixed in the config's box, cut to ``--height`` (the packing's top is at 22.2 mm), and the gas is
-ramped over 1 ms to each ``--u0`` (superficial, m/s) and run ``--steps`` steps. The box must hold a
+ramped over 1 ms to each ``--u0`` (superficial, m/s) and run ``--steps`` steps, with the forcing
+``--scheme`` (``carried``: the retraction calibrated at each d/h; ``direct``: 0.3 h) and ``--mdf``
+forcing passes. The box must hold a
 whole number of cells at every ``--d-over-dx``: the paper's box at d/6.5 (96 x 36 cells) is
 144 x 54 at d/9.75 and 192 x 72 at d/13. Measured from the plane-averaged pressure at the last and
 the middle snapshot: the gradient ``-dp/dz`` fitted over the bed's interior (``--slab``, away from
@@ -74,7 +77,7 @@ def measure(path, slab):
     return grads, float(flux[ring].sum() / flux.sum()), float(np.abs(w).max())
 
 
-def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir):
+def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir, scheme="direct"):
     h0 = base.spacing[0]
     factor = d_over_dx * h0 / base.particles.diameter
     cells_xy = [n * factor for n in base.domain.cells[:2]]
@@ -86,7 +89,7 @@ def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir):
     cells = [int(round(c)) for c in cells_xy] + [nz]
     size = [c * h for c in cells]
     chunk = steps // 4
-    name = f"packed_dns_{d_over_dx:g}_{u0:g}_{mdf}"
+    name = f"packed_dns_{d_over_dx:g}_{u0:g}_{mdf}_{scheme}"
     pos = packed_positions(base)
     posfile = Path(workdir) / "packing.npy"
     np.save(posfile, pos)
@@ -94,7 +97,7 @@ def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir):
         "run.name": name, "run.steps": steps, "run.chunk": chunk, "run.snapshot_every": 2, "domain.cells": cells,
         "domain.size": size, "boundary.inflow_velocity": u0, "boundary.inflow_ramp_time": 1e-3,
         "particles.motion": "fixed", "particles.init": "file", "particles.positions_file": str(posfile),
-        "particles.top_sieve": False, "particles.sieve_gap": 0.0, "ib.iterations": mdf,
+        "particles.top_sieve": False, "particles.sieve_gap": 0.0, "ib.iterations": mdf, "ib.scheme": scheme,
     })  # fmt: skip
     out = Path(workdir) / f"{name}.h5"
     t0 = time.perf_counter()
@@ -105,7 +108,7 @@ def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir):
     ring_area = 1.0 - (cells[0] - 2) * (cells[1] - 2) / (cells[0] * cells[1])
     R = base.particles.diameter / 2
     eps = slab_porosity(pos, R, slab[0], slab[1], size)
-    return {"d_over_dx": d_over_dx, "u0": u0, "mdf": mdf, "steps": steps, "cells": cells, "slab": list(slab),
+    return {"d_over_dx": d_over_dx, "u0": u0, "mdf": mdf, "scheme": scheme, "retraction": cfg.ib.retraction, "steps": steps, "cells": cells, "slab": list(slab),
             "porosity": eps, "gradient": float(grads[-1]), "gradient_half": float(grads[-2]) if len(grads) > 2 else None,
             "wall_ring_flux_share": wall_share, "wall_ring_area_share": ring_area, "max_w": max_w, "wall_s": wall}
 
@@ -116,6 +119,7 @@ def main(argv=None):
     ap.add_argument("--d-over-dx", type=float, nargs="+", default=[6.5, 9.75])
     ap.add_argument("--u0", type=float, nargs="+", default=[0.05, 0.25])
     ap.add_argument("--mdf", type=int, nargs="+", default=[1])
+    ap.add_argument("--scheme", choices=["carried", "direct"], default="carried")
     ap.add_argument("--steps", type=int, default=800)
     ap.add_argument("--height", type=float, default=0.0268, help="box height (m), above the packing's top")
     ap.add_argument("--slab", type=float, nargs=2, default=[0.004, 0.016], help="the bed's interior (m)")
@@ -125,21 +129,21 @@ def main(argv=None):
     base = fb.load_config(a.config)
     out = Path(a.out)
     rows = [json.loads(x) for x in out.read_text().splitlines() if x.strip()] if out.is_file() else []
-    key = lambda r: (r["d_over_dx"], r["u0"], r["mdf"], r["steps"])  # noqa: E731
+    key = lambda r: (r["d_over_dx"], r["u0"], r["mdf"], r.get("scheme", "direct"), r["steps"])  # noqa: E731
     done = {key(r) for r in rows}
     if not a.table_only:
         with tempfile.TemporaryDirectory() as work:
             for res in a.d_over_dx:
                 for mdf in a.mdf:
                     for u in a.u0:
-                        if (res, u, mdf, a.steps) in done:
+                        if (res, u, mdf, a.scheme, a.steps) in done:
                             continue
-                        r = case(base, res, u, mdf, a.steps, a.height, a.slab, work)
+                        r = case(base, res, u, mdf, a.steps, a.height, a.slab, work, a.scheme)
                         rows.append(r)
                         out.parent.mkdir(parents=True, exist_ok=True)
                         with out.open("a") as fh:
                             fh.write(json.dumps(r) + "\n")
-                        print(f"d/dx {res:g} passes {mdf} U0 {u:g}: -dp/dz = {r['gradient']:.1f} Pa/m "
+                        print(f"d/dx {res:g} {a.scheme} passes {mdf} U0 {u:g}: -dp/dz = {r['gradient']:.1f} Pa/m "
                               f"(half-way {r['gradient_half']:.1f}), porosity {r['porosity']:.4f}, wall-ring flux share "
                               f"{r['wall_ring_flux_share']:.3f} of area {r['wall_ring_area_share']:.3f}, max |w| {r['max_w']:.3g}, "
                               f"{r['wall_s']:.0f} s", flush=True)
@@ -153,25 +157,25 @@ def table(rows, cfg):
     lx, ly = cfg.domain.size[0], cfg.domain.size[1]
     dh = 4 * lx * ly / (2 * (lx + ly))
     print(f"hydraulic diameter {dh * 1e3:.2f} mm ({dh / d:.2f} d)")
-    print("| d/dx | passes | U0 (m/s) | porosity | DNS -dp/dz (Pa/m) | change over the 2nd half | Ergun | Ergun, wall-corrected | Beetstra | DNS / Ergun | DNS / wall-corrected | DNS / Beetstra | flux share of the wall ring (its area) | max |w| / U0 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in sorted(rows, key=lambda r: (r["mdf"], r["d_over_dx"], r["u0"])):
+    print("| d/dx | scheme | retraction (h) | passes | U0 (m/s) | porosity | DNS -dp/dz (Pa/m) | change over the 2nd half | Ergun | Ergun, wall-corrected | Beetstra | DNS / Ergun | DNS / wall-corrected | DNS / Beetstra | flux share of the wall ring (its area) | max |w| / U0 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r.get("scheme", "direct"), r["mdf"], r["d_over_dx"], r["u0"])):
         e, u = r["porosity"], r["u0"]
         er = closure_gradient(ergun_wen_yu, e, u, mu, rho, d)
         mh = mehta_hawley_gradient(e, u, mu, rho, d, dh)
         be = closure_gradient(beetstra, e, u, mu, rho, d)
         ch = (r["gradient"] - r["gradient_half"]) / r["gradient"] if r.get("gradient_half") else math.nan
-        print(f"| {r['d_over_dx']:g} | {r['mdf']} | {u:g} | {e:.4f} | {r['gradient']:.1f} | {ch:+.1e} | {er:.1f} | {mh:.1f} | {be:.1f} | "
+        print(f"| {r['d_over_dx']:g} | {r.get('scheme', 'direct')} | {r.get('retraction', 0.3):.3f} | {r['mdf']} | {u:g} | {e:.4f} | {r['gradient']:.1f} | {ch:+.1e} | {er:.1f} | {mh:.1f} | {be:.1f} | "
               f"{r['gradient'] / er:.3f} | {r['gradient'] / mh:.3f} | {r['gradient'] / be:.3f} | "
               f"{r['wall_ring_flux_share']:.3f} ({r['wall_ring_area_share']:.3f}) | {r['max_w'] / u:.1f} |")
     # minimum fluidization: -dp/dz = a U + b U^2 through the two speeds, equal to the bed's buoyant weight
     groups = {}
     for r in rows:
-        groups.setdefault((r["d_over_dx"], r["mdf"]), []).append(r)
+        groups.setdefault((r.get("scheme", "direct"), r["d_over_dx"], r["mdf"]), []).append(r)
     rho_p = cfg.particles.density
-    print("| d/dx | passes | porosity | U_mf, DNS (m/s) | Ergun | Ergun, wall-corrected | Beetstra |")
-    print("|---|---|---|---|---|---|---|")
-    for (res, mdf), rs in sorted(groups.items()):
+    print("| scheme | d/dx | passes | porosity | U_mf, DNS (m/s) | Ergun | Ergun, wall-corrected | Beetstra |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (scheme, res, mdf), rs in sorted(groups.items()):
         rs = sorted(rs, key=lambda r: r["u0"])
         if len(rs) < 2:
             continue
@@ -184,7 +188,7 @@ def table(rows, cfg):
         erg = brentq(lambda u: closure_gradient(ergun_wen_yu, e, u, mu, rho, d) - need, 1e-4, 5.0)
         emh = brentq(lambda u: mehta_hawley_gradient(e, u, mu, rho, d, dh) - need, 1e-4, 5.0)
         bee = brentq(lambda u: closure_gradient(beetstra, e, u, mu, rho, d) - need, 1e-4, 5.0)
-        print(f"| {res:g} | {mdf} | {e:.4f} | {dns:.3f} | {erg:.3f} | {emh:.3f} | {bee:.3f} |")
+        print(f"| {scheme} | {res:g} | {mdf} | {e:.4f} | {dns:.3f} | {erg:.3f} | {emh:.3f} | {bee:.3f} |")
 
 
 if __name__ == "__main__":

@@ -185,6 +185,9 @@ class Config:
     collisions: CollisionsSection = CollisionsSection()
     numerics: NumericsSection = NumericsSection()
     cfd_dem: CFDDEMSection = CFDDEMSection()
+    # (section, key) pairs that the file did not give and that were derived from other keys
+    # (ib.retraction, calibrated at the config's d/h): ``replace`` derives them again
+    derived: frozenset = dataclasses.field(default=frozenset(), compare=False, repr=False)
 
     @property
     def is_cfd_dem(self) -> bool:
@@ -198,8 +201,13 @@ class Config:
         return out
 
     def replace(self, overrides: dict) -> "Config":
-        """A new, re-validated config with dotted-key overrides, e.g. ``{"fluid.viscosity": 2e-5}``."""
+        """A new, re-validated config with dotted-key overrides, e.g. ``{"fluid.viscosity": 2e-5}``.
+        A key the file did not give and that was derived (the calibrated ``ib.retraction``) is derived
+        again from the new values, unless the overrides set it."""
         d = self.to_dict()
+        for section, key in self.derived:
+            if f"{section}.{key}" not in overrides:
+                del d[section][key]
         for key, value in overrides.items():
             parts = key.split(".")
             if len(parts) != 2 or parts[0] not in d:
@@ -354,7 +362,8 @@ def from_dict(data: dict) -> Config:
         sections[name] = cls(**values)
     cfg = Config(**sections)
     if "retraction" not in data.get("ib", {}):
-        cfg = dataclasses.replace(cfg, ib=dataclasses.replace(cfg.ib, retraction=default_retraction(cfg)))
+        cfg = dataclasses.replace(cfg, ib=dataclasses.replace(cfg.ib, retraction=default_retraction(cfg)),
+                                  derived=frozenset({("ib", "retraction")}))
     _check(cfg)
     return cfg
 

@@ -104,11 +104,11 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         vp = 4.0 / 3.0 * math.pi * R**3
         m_f = fp.density * vp
         i_f = 0.4 * m_f * R * R
-        if integrated:  # the inner fluid's momentum change over this step, on the grid
-            m0, l0 = inner(state.fluid.vel, ps.pos, R)
-            m1, l1 = inner(fluid.vel, ps.pos, R)
-            force = f_ib + fp.density * (m1 - m0) / fp.dt
-            torque = t_ib + fp.density * (l1 - l0) / fp.dt
+        if integrated:  # the inner fluid's momentum change over this step, on the grid: the integral is
+            # linear in the velocity, so one pass over the step's change (no cancellation of two momenta)
+            dm, dl = inner(tuple(a - b for a, b in zip(fluid.vel, state.fluid.vel)), ps.pos, R)
+            force = f_ib + fp.density * dm / fp.dt
+            torque = t_ib + fp.density * dl / fp.dt
         else:
             force = f_ib + m_f * state.accel
             torque = t_ib + i_f * state.alpha

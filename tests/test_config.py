@@ -229,3 +229,17 @@ def test_sieve_gap_sets_the_sieve_height():
     assert from_dict(base).particle_box()[2] == pytest.approx(top - 2 * h, rel=1e-12)
     moved = from_dict(_p(particles={"top_sieve": True, "sieve_gap": 6.5}))
     assert moved.particle_box()[2] == pytest.approx(top - 6.5 * h, rel=1e-12)
+
+
+def test_calibrated_retraction_follows_a_changed_resolution():
+    """A config without ``ib.retraction`` gets the value calibrated at its d/h; ``replace`` with new
+    ``domain.cells`` calibrates again at the new d/h (the table's rows at d/6.59 and d/13.89), while a
+    given value stays as given through later overrides."""
+    from fluidbed_jax.ib.retraction import calibrated_retraction
+
+    cfg = load_config("configs/paper_bed_d6.5.toml")  # 96 x 36 x 272 cells of d/6.5
+    assert cfg.ib.retraction == pytest.approx(calibrated_retraction(6.5, "roma3"))
+    fine = cfg.replace({"domain.cells": [192, 72, 544]})  # d/13
+    assert fine.ib.retraction == pytest.approx(0.420 + (13.0 - 9.89) / (13.89 - 9.89) * (0.379 - 0.420))
+    pinned = cfg.replace({"domain.cells": [192, 72, 544], "ib.retraction": 0.3}).replace({"run.steps": 5})
+    assert pinned.ib.retraction == 0.3

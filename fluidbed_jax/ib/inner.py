@@ -9,8 +9,8 @@ against it whatever the forcing did.
 
 Each velocity point ``x`` is weighted by a smoothed indicator ``alpha = clip((R - |x - x_p|) / h +
 1/2, 0, 1)`` (a linear ramp one spacing wide across the surface; the weights sum to the sphere's
-volume to O(h^2)) in a window of ``W^3`` points around each sphere, ``W`` static from the largest
-radius. Periodic axes wrap; points beyond a wall carry no fluid.
+volume to O(h^2)) in a window of ``W^3`` points around each sphere, ``W = ceil(2 R_max / h + 1)``
+static from the largest radius. Periodic axes wrap; points beyond a wall carry no fluid.
 """
 
 from __future__ import annotations
@@ -27,13 +27,16 @@ def make_inner_integral(grid: Grid, radius_max: float):
     ``int alpha (x - x_p) x u dV`` (m^4/s and m^5/s; times ``rho_f`` a momentum and an angular
     momentum) of the velocity ``vel`` (a MAC tuple) around spheres at ``pos`` (N, 3)."""
     h = grid.spacing[0]
-    W = int(math.ceil(2.0 * radius_max / h)) + 3
+    # the points with alpha > 0 lie within R + h/2 of the centre: along each axis an open interval of
+    # 2 R / h + 1 spacings, which holds at most ceil(2 R / h + 1) points
+    W = int(math.ceil(2.0 * radius_max / h + 1.0))
     k = jnp.arange(W)
 
     def component(u, c, pos, radius):
         shape = grid.component_shape(c)
         off = jnp.asarray([0.0 if a == c else 0.5 for a in range(3)], pos.dtype)
-        corner = jnp.floor((pos - radius_max) / h - off[None, :]).astype(jnp.int32) - 1  # (N, 3)
+        # the first point above x_p - R_max - h/2
+        corner = jnp.floor((pos - radius_max) / h - off[None, :] - 0.5).astype(jnp.int32) + 1  # (N, 3)
         idx = corner[:, :, None] + k[None, None, :]  # (N, 3, W), unwrapped point indices
         valid = []
         cols = []
