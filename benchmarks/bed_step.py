@@ -1,6 +1,7 @@
 """Time of one fluidized-bed step from a config, broken into its parts, with a reference run in the same process.
 
     python benchmarks/bed_step.py [--config configs/cpu_bed.toml] [--from runs/cpu_bed.h5] [--steps 100] [--repeats 3]
+        [--set particles.init=random ...] [--no-host]
 
 Variants, each a jit-compiled ``lax.scan`` of ``--steps`` steps (compile time reported apart), timed
 interleaved (one call of each per round, ``--repeats`` rounds) so that the machine's load drifts
@@ -8,7 +9,7 @@ over all of them alike; medians and the ratio to the reference:
 
 * ``bed``: the step as the run driver compiles it with the config's ``ib.transfer`` (fluid + IB +
   particles): the reference;
-* ``bed_host`` (where numba loads): the same step with the IB transfers as the compiled host loops
+* ``bed_host`` (where numba loads, unless ``--no-host``): the same step with the IB transfers as the compiled host loops
   of ``fluidbed_jax.ib.host`` (``ib.transfer = "host"``); the final states of the two are compared;
 * ``bed_direct`` (where the config's ``ib.scheme`` is ``"carried"``): the same step with Uhlmann's
   direct forcing and the same number of passes (the cost of carrying the marker forces and of the
@@ -110,8 +111,21 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/bed_step.json")
+    ap.add_argument("--no-host", action="store_true", help="leave out the bed_host variant")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a config key (a JSON value or a bare string), e.g. particles.init=random "
+                         "to time a config without settling its packing first")
     a = ap.parse_args(argv)
     cfg = load_config(a.config)
+    if a.set:
+        overrides = {}
+        for item in a.set:
+            key, _, value = item.partition("=")
+            try:
+                overrides[key] = json.loads(value)
+            except ValueError:
+                overrides[key] = value
+        cfg = cfg.replace(overrides)
     if a.src:
         arrays, _, attrs = io.read_checkpoint(a.src, with_attrs=True)
         scene, state = simulate._restart_state(cfg, arrays, attrs)
@@ -120,8 +134,8 @@ def main(argv=None):
         state = initial_state(cfg, scene)
     if scene.kind != "bed":
         sys.exit(f"bed_step.py: {a.config} is a {scene.kind!r} scene; this benchmark needs free spheres in a fluid")
-    out = {"config": a.config, "state_from": a.src or "initial state"}
-    out.update(time_parts(cfg, scene, state, a.steps, a.repeats))
+    out = {"config": a.config, "overrides": a.set, "state_from": a.src or "initial state"}
+    out.update(time_parts(cfg, scene, state, a.steps, a.repeats, reference=not a.no_host))
     ms, runs = out["ms_per_step"], out["all_ms"]
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(out, indent=1))

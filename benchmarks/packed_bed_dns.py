@@ -8,7 +8,10 @@ The config's packing (``particles.init = "packed"``: its cached settled bed, 200
 fixed in the config's box, cut to ``--height`` (the packing's top is at 22.2 mm), and the gas is
 ramped over 1 ms to each ``--u0`` (superficial, m/s) and run ``--steps`` steps, with the forcing
 ``--scheme`` (``carried``: the retraction calibrated at each d/h; ``direct``: 0.3 h) and ``--mdf``
-forcing passes. The box must hold a
+forcing passes (the carried scheme's steady state does not depend on them; more passes reach it in
+fewer steps). The near-wall gas is measured twice: in the ring of cells next to the four side
+walls, which thins with h, and within ``WALL_LAYER`` = d/3.25 of them (2, 3, 4 cells at d/6.5, 9.75,
+13), a layer of fixed thickness whose share converges with h. The box must hold a
 whole number of cells at every ``--d-over-dx``: the paper's box at d/6.5 (96 x 36 cells) is
 144 x 54 at d/9.75 and 192 x 72 at d/13. Measured from the plane-averaged pressure at the last and
 the middle snapshot: the gradient ``-dp/dz`` fitted over the bed's interior (``--slab``, away from
@@ -61,20 +64,32 @@ def closure_gradient(closure, eps, u, mu, rho, d):
     return 18.0 * mu * u * (1 - eps) * float(closure(eps, re)) / (eps * d * d)
 
 
+# a wall layer of fixed thickness, whole cells at d/6.5, 9.75 and 13 (2, 3, 4 cells): its flux share
+# converges to the bed's own near-wall share as h -> 0, while the one-cell ring thins with h
+WALL_LAYER = 1e-3 / 3.25
+
+
+def _ring(shape, k):
+    ring = np.zeros(shape, bool)
+    ring[:k, :] = ring[-k:, :] = True
+    ring[:, :k] = ring[:, -k:] = True
+    return ring
+
+
 def measure(path, slab):
-    """``(gradients, wall_share, max_w)``: -dp/dz over the slab at each snapshot; at the last, the share
-    of the slab's gas flux carried by the ring of cells next to the four side walls, and max |w|."""
+    """``(gradients, wall_share, max_w, layer_share, layer_cells)``: -dp/dz over the slab at each
+    snapshot; at the last, the share of the slab's gas flux carried by the ring of cells next to the
+    four side walls, max |w|, and the share carried within ``WALL_LAYER`` of the side walls."""
     with h5py.File(path, "r") as h:
         z = np.asarray(h["z"])
         inside = (z > slab[0]) & (z < slab[1])
         grads = [-np.polyfit(z[inside], np.asarray(h["p"][i]).mean(axis=(0, 1))[inside], 1)[0] for i in range(h["p"].shape[0])]
         zf = np.asarray(h["zf"])
         w = np.asarray(h["w"][-1])[:, :, (zf > slab[0]) & (zf < slab[1])]
-    ring = np.zeros(w.shape[:2], bool)
-    ring[[0, -1], :] = True
-    ring[:, [0, -1]] = True
     flux = w.sum(axis=2)
-    return grads, float(flux[ring].sum() / flux.sum()), float(np.abs(w).max())
+    share = lambda k: float(flux[_ring(w.shape[:2], k)].sum() / flux.sum())  # noqa: E731
+    layer = int(round(WALL_LAYER / (zf[1] - zf[0])))
+    return grads, share(1), float(np.abs(w).max()), share(layer), layer
 
 
 def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir, scheme="direct"):
@@ -103,14 +118,16 @@ def case(base, d_over_dx, u0, mdf, steps, height, slab, workdir, scheme="direct"
     t0 = time.perf_counter()
     fb.run(cfg, out, progress=False)
     wall = time.perf_counter() - t0
-    grads, wall_share, max_w = measure(out, slab)
+    grads, wall_share, max_w, layer_share, layer = measure(out, slab)
     out.unlink()
     ring_area = 1.0 - (cells[0] - 2) * (cells[1] - 2) / (cells[0] * cells[1])
     R = base.particles.diameter / 2
     eps = slab_porosity(pos, R, slab[0], slab[1], size)
     return {"d_over_dx": d_over_dx, "u0": u0, "mdf": mdf, "scheme": scheme, "retraction": cfg.ib.retraction, "steps": steps, "cells": cells, "slab": list(slab),
             "porosity": eps, "gradient": float(grads[-1]), "gradient_half": float(grads[-2]) if len(grads) > 2 else None,
-            "wall_ring_flux_share": wall_share, "wall_ring_area_share": ring_area, "max_w": max_w, "wall_s": wall}
+            "wall_ring_flux_share": wall_share, "wall_ring_area_share": ring_area, "max_w": max_w, "wall_s": wall,
+            "wall_layer_m": WALL_LAYER, "wall_layer_flux_share": layer_share,
+            "wall_layer_area_share": float(_ring(cells[:2], layer).mean())}
 
 
 def main(argv=None):
@@ -157,17 +174,19 @@ def table(rows, cfg):
     lx, ly = cfg.domain.size[0], cfg.domain.size[1]
     dh = 4 * lx * ly / (2 * (lx + ly))
     print(f"hydraulic diameter {dh * 1e3:.2f} mm ({dh / d:.2f} d)")
-    print("| d/dx | scheme | retraction (h) | passes | U0 (m/s) | porosity | DNS -dp/dz (Pa/m) | change over the 2nd half | Ergun | Ergun, wall-corrected | Beetstra | DNS / Ergun | DNS / wall-corrected | DNS / Beetstra | flux share of the wall ring (its area) | max |w| / U0 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| d/dx | scheme | retraction (h) | passes | U0 (m/s) | porosity | DNS -dp/dz (Pa/m) | change over the 2nd half | Ergun | Ergun, wall-corrected | Beetstra | DNS / Ergun | DNS / wall-corrected | DNS / Beetstra | flux share of the wall ring (its area) | within d/3.25 of the side walls (its area) | max |w| / U0 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in sorted(rows, key=lambda r: (r.get("scheme", "direct"), r["mdf"], r["d_over_dx"], r["u0"])):
         e, u = r["porosity"], r["u0"]
         er = closure_gradient(ergun_wen_yu, e, u, mu, rho, d)
         mh = mehta_hawley_gradient(e, u, mu, rho, d, dh)
         be = closure_gradient(beetstra, e, u, mu, rho, d)
         ch = (r["gradient"] - r["gradient_half"]) / r["gradient"] if r.get("gradient_half") else math.nan
+        layer = (f"{r['wall_layer_flux_share']:.3f} ({r['wall_layer_area_share']:.3f})" if "wall_layer_flux_share" in r
+                 else "n/a")
         print(f"| {r['d_over_dx']:g} | {r.get('scheme', 'direct')} | {r.get('retraction', 0.3):.3f} | {r['mdf']} | {u:g} | {e:.4f} | {r['gradient']:.1f} | {ch:+.1e} | {er:.1f} | {mh:.1f} | {be:.1f} | "
               f"{r['gradient'] / er:.3f} | {r['gradient'] / mh:.3f} | {r['gradient'] / be:.3f} | "
-              f"{r['wall_ring_flux_share']:.3f} ({r['wall_ring_area_share']:.3f}) | {r['max_w'] / u:.1f} |")
+              f"{r['wall_ring_flux_share']:.3f} ({r['wall_ring_area_share']:.3f}) | {layer} | {r['max_w'] / u:.1f} |")
     # minimum fluidization: -dp/dz = a U + b U^2 through the two speeds, equal to the bed's buoyant weight
     groups = {}
     for r in rows:
