@@ -33,7 +33,8 @@ import jax
 import jax.numpy as jnp
 
 from fluidbed_jax import io, simulate
-from fluidbed_jax.config import load_config
+from fluidbed_jax.cli import _parse_overrides
+from fluidbed_jax.config import ConfigError, load_config
 from fluidbed_jax.fluid.step import make_fluid_step
 from fluidbed_jax.ib import host
 from fluidbed_jax.particles import make_advance
@@ -113,19 +114,15 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/results/bed_step.json")
     ap.add_argument("--no-host", action="store_true", help="leave out the bed_host variant")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a config key (a JSON value or a bare string), e.g. particles.init=random "
+                    help="override a config key as `fluidbed run --set` does, e.g. particles.init=random "
                          "to time a config without settling its packing first")
     a = ap.parse_args(argv)
-    cfg = load_config(a.config)
-    if a.set:
-        overrides = {}
-        for item in a.set:
-            key, _, value = item.partition("=")
-            try:
-                overrides[key] = json.loads(value)
-            except ValueError:
-                overrides[key] = value
-        cfg = cfg.replace(overrides)
+    try:
+        cfg = load_config(a.config)
+        if a.set:
+            cfg = cfg.replace(_parse_overrides(a.set))
+    except ConfigError as e:
+        ap.error(str(e))  # exit status 2
     if a.src:
         arrays, _, attrs = io.read_checkpoint(a.src, with_attrs=True)
         scene, state = simulate._restart_state(cfg, arrays, attrs)

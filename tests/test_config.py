@@ -233,7 +233,7 @@ def test_sieve_gap_sets_the_sieve_height():
 
 def test_calibrated_retraction_follows_a_changed_resolution():
     """A config without ``ib.retraction`` gets the value calibrated at its d/h; ``replace`` with new
-    ``domain.cells`` calibrates again at the new d/h (the table's rows at d/6.59 and d/13.89), while a
+    ``domain.cells`` calibrates again at the new d/h (d/13: between the table's rows at d/9.89 and d/13.89), while a
     given value stays as given through later overrides."""
     from fluidbed_jax.ib.retraction import calibrated_retraction
 
