@@ -2,8 +2,13 @@
 inside a wall-clock budget: one prepared script for a lent device (15 minutes of device time in all,
 10 minutes per command).
 
-    python benchmarks/paper_gpu.py --out DIR --budget-s 540 [--expand 1.3] [--ramp 0.01]
+    python benchmarks/paper_gpu.py --out DIR --budget-s 540 [--expand 1.3] [--ramp 0.01] [--schemes config paper]
         [--parts configs/paper_bed_d6.5.toml configs/paper_bed.toml] [--parts-steps 20] [--parts-start NPY|config]
+
+``--schemes``: the forcing each run and each part is timed with, side by side from the same start:
+``config`` the config's own (the carried default), ``paper`` the paper's Uhlmann (2005) direct
+forcing (``ib.scheme = "direct"``, one pass, markers on the surface: ``ib.retraction = 0``). With
+two, the run budget of items 2-4 is split evenly between them.
 
 1. ``fluidbed plan``-style facts (cells, markers, memory) and the device JAX sees;
 1b. the bed step's parts for each ``--parts`` config (``benchmarks/bed_step.py``'s ``time_parts``:
@@ -12,11 +17,12 @@ inside a wall-clock budget: one prepared script for a lent device (15 minutes of
    fluidized start ``--parts-start`` (default ``configs/paper_bed_fluidized_start.npy``, in the
    repository: no packing needed; ``config``: each config's own start), with simulated seconds per
    wall hour (``--parts none`` skips this);
-2. a probe run of one chunk (compile + run, reported apart from the steady rate);
+2. per scheme, a probe run of one chunk (compile + run, reported apart from the steady rate);
 3. a restart from the probe that fills the rest of the budget (the number of steps is set from the
    probe's measured rate, leaving 15 % for output and analysis);
 4. the bed statistics and the a-priori closure test on the snapshots of the second half;
-5. ``DIR/paper_gpu.json``: timings, steps, simulated time, bed statistics, closure ratios.
+5. ``DIR/paper_gpu.json``: timings, steps, simulated time, bed statistics, closure ratios, per scheme
+   (also printed: the run files may not come back from the device).
 
 The start differs from the config's packed bed only where a short budget needs it: by default the
 packed bed (``runs/paper_bed_packing.npy``; carry it to the device, it takes ~4 min to make on a
@@ -32,6 +38,9 @@ import json
 import time
 from pathlib import Path
 
+SCHEMES = {"config": {}, "paper": {"ib.scheme": "direct", "ib.iterations": 1, "ib.retraction": 0.0}}
+"""Config overrides of each ``--schemes`` value: the config's own forcing, and the paper's."""
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -45,13 +54,13 @@ def main(argv=None) -> int:
     ap.add_argument("--parts", nargs="+", default=["configs/paper_bed_d6.5.toml", "configs/paper_bed.toml"])
     ap.add_argument("--parts-steps", type=int, default=20)
     ap.add_argument("--parts-start", default="configs/paper_bed_fluidized_start.npy")
+    ap.add_argument("--schemes", nargs="+", choices=sorted(SCHEMES), default=["config"])
     args = ap.parse_args(argv)
     t_script = time.perf_counter()
 
     import jax
 
     import fluidbed_jax as fb
-    from fluidbed_jax.analysis import analyze
     from fluidbed_jax.cli import json_safe, plan_dict
 
     out = Path(args.out)
@@ -62,35 +71,14 @@ def main(argv=None) -> int:
     )
     report = {"device": str(jax.devices()[0]), "plan": plan_dict(cfg), "expand": args.expand, "ramp_s": args.ramp}
     if args.parts != ["none"]:
-        report["parts"] = step_parts(args.parts, args.parts_steps, args.parts_start)
+        report["parts"] = {name: step_parts(args.parts, args.parts_steps, args.parts_start, SCHEMES[name])
+                           for name in args.schemes}
         (out / "paper_gpu.json").write_text(json.dumps(json_safe(report), indent=1, default=str))  # kept if the run fails
-    run_file = out / "paper_bed.h5"
-    probe = fb.run(cfg, run_file, overwrite=True, progress=False)
-    report["probe"] = {k: probe[k] for k in ("steps", "wall_s", "compile_s")}
-    # steady rate from the probe: its single chunk is compile + run, so time a second chunk
-    second = fb.run(cfg.replace({"run.steps": 2 * args.chunk}), restart=run_file, progress=False)
-    step_s = second["wall_s"] / second["steps"]
-    report["step_ms"] = 1e3 * step_s
-    report["simulated_s_per_wall_hour"] = 3600.0 / step_s * cfg.run.dt
-    left = args.budget_s - (time.perf_counter() - t_script)
-    n_more = int(0.85 * left / step_s) // args.chunk * args.chunk
-    total = min(args.max_steps, 2 * args.chunk + max(n_more, 0))
-    if total > 2 * args.chunk:
-        try:
-            res = fb.run(cfg.replace({"run.steps": total}), restart=run_file, progress=False)
-            report["main"] = {"steps": res["steps"], "wall_s": res["wall_s"], "steps_per_s": res["steps_per_s"]}
-        except fb.SimulationError as exc:  # keep what was run: the file holds every finished chunk
-            report["run_error"] = str(exc)
-    with fb.open_run(run_file) as ds:
-        t_end = float(ds["diag_time"].values[-1])
-    report["simulated_s"] = t_end
-    t_half = 0.5 * t_end
-    try:
-        _, summary = analyze(run_file, t_start=t_half)
-        report["bed"] = summary["bed"]
-        report["closures"] = {k: v["mean_ratio"] for k, v in summary["ratio"].items()}
-    except fb.io.RunFileError as exc:  # too short a run for statistics: keep the timings
-        report["analysis_error"] = str(exc)
+    for i, name in enumerate(args.schemes):
+        budget = (args.budget_s - (time.perf_counter() - t_script)) / (len(args.schemes) - i)
+        report[name] = run_budget(cfg.replace(SCHEMES[name]), out / f"paper_bed_{name}.h5", budget, args)
+        print(json.dumps({name: report[name]}, default=str), flush=True)
+        (out / "paper_gpu.json").write_text(json.dumps(json_safe(report), indent=1, default=str))
     report["script_wall_s"] = time.perf_counter() - t_script
     report = json_safe(report)
     (out / "paper_gpu.json").write_text(json.dumps(report, indent=1, default=str))
@@ -98,9 +86,45 @@ def main(argv=None) -> int:
     return 0
 
 
-def step_parts(configs, steps: int, start: str) -> dict:
-    """``time_parts`` of each config's bed step from the sphere centres in ``start`` (``"config"``:
-    the config's own start)."""
+def run_budget(cfg, run_file: Path, budget_s: float, args) -> dict:
+    """A probe chunk, a second chunk for the steady rate, then as many chunks as ``budget_s`` leaves
+    (15 % kept for output and analysis); the bed statistics and closure ratios over the second half."""
+    import fluidbed_jax as fb
+    from fluidbed_jax.analysis import analyze
+
+    t0 = time.perf_counter()
+    probe = fb.run(cfg, run_file, overwrite=True, progress=False)
+    rep = {"ib": {"scheme": cfg.ib.scheme, "iterations": cfg.ib.iterations, "retraction": cfg.ib.retraction},
+           "probe": {k: probe[k] for k in ("steps", "wall_s", "compile_s")}}
+    # steady rate from the probe: its single chunk is compile + run, so time a second chunk
+    second = fb.run(cfg.replace({"run.steps": 2 * args.chunk}), restart=run_file, progress=False)
+    step_s = second["wall_s"] / second["steps"]
+    rep["step_ms"] = 1e3 * step_s
+    rep["simulated_s_per_wall_hour"] = 3600.0 / step_s * cfg.run.dt
+    left = budget_s - (time.perf_counter() - t0)
+    n_more = int(0.85 * left / step_s) // args.chunk * args.chunk
+    total = min(args.max_steps, 2 * args.chunk + max(n_more, 0))
+    if total > 2 * args.chunk:
+        try:
+            res = fb.run(cfg.replace({"run.steps": total}), restart=run_file, progress=False)
+            rep["main"] = {"steps": res["steps"], "wall_s": res["wall_s"], "steps_per_s": res["steps_per_s"]}
+        except fb.SimulationError as exc:  # keep what was run: the file holds every finished chunk
+            rep["run_error"] = str(exc)
+    with fb.open_run(run_file) as ds:
+        t_end = float(ds["diag_time"].values[-1])
+    rep["simulated_s"] = t_end
+    try:
+        _, summary = analyze(run_file, t_start=0.5 * t_end)
+        rep["bed"] = summary["bed"]
+        rep["closures"] = {k: v["mean_ratio"] for k, v in summary["ratio"].items()}
+    except fb.io.RunFileError as exc:  # too short a run for statistics: keep the timings
+        rep["analysis_error"] = str(exc)
+    return rep
+
+
+def step_parts(configs, steps: int, start: str, overrides: dict) -> dict:
+    """``time_parts`` of each config's bed step (with ``overrides``) from the sphere centres in
+    ``start`` (``"config"``: the config's own start)."""
     import sys
 
     import fluidbed_jax as fb
@@ -111,14 +135,14 @@ def step_parts(configs, steps: int, start: str) -> dict:
 
     out = {}
     for path in configs:
-        cfg = fb.load_config(path)
+        cfg = fb.load_config(path).replace(overrides)
         if start != "config":
             cfg = cfg.replace({"particles.init": "file", "particles.positions_file": start})
         scene = scene_from_config(cfg)
         r = time_parts(cfg, scene, initial_state(cfg, scene), steps, repeats=3, reference=False)
         r["simulated_s_per_wall_hour"] = 3.6e6 / r["ms_per_step"]["bed"] * cfg.run.dt
         out[path] = r
-        print(f"{path}: {r['grid']} cells, bed {r['ms_per_step']['bed']:.2f} ms/step (fluid {r['ms_per_step']['fluid']:.2f}, "
+        print(f"{path} {overrides or ''}: {r['grid']} cells, bed {r['ms_per_step']['bed']:.2f} ms/step (fluid {r['ms_per_step']['fluid']:.2f}, "
               f"particles {r['ms_per_step']['particles']:.2f}, IB {r['ib_ms']:.2f}), compile {r['compile_s']['bed']:.0f} s; "
               f"{r['simulated_s_per_wall_hour']:.3g} simulated s per wall hour", flush=True)
     return out

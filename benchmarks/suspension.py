@@ -1,10 +1,10 @@
 """Freely evolving suspensions at the paper's bed-average state against static arrays of the same spheres.
 
     python benchmarks/suspension.py [--phi 0.437] [--re 33.3] [--d-over-dx 8 10] [--seeds 3] [--first-seed 0]
-        [--spheres 64] [--time 0.3] [--scheme carried] [--out benchmarks/results/suspension.jsonl]
+        [--spheres 64] [--time 0.3] [--dt 1e-5] [--scheme carried] [--out benchmarks/results/suspension.jsonl]
 
 Each (scheme, d/dx, seed) is one ``fluidbed validate suspension`` run (float32, one forcing pass,
-dt = 1e-5 s, the retraction calibrated at the d/h for ``carried`` and 0.3 h for ``direct``, means
+dt = 1e-5 s unless ``--dt`` is given, the retraction calibrated at the d/h for ``carried`` and 0.3 h for ``direct``, means
 over the second half of ``--time``), appended to ``--out`` as a JSON line (rows without a scheme are
 the direct scheme's); rows already there are skipped, so the sweep continues where it stopped. Seeds ``--first-seed`` … ``--seeds`` - 1 run
 here, so that two processes (one per core) can share a sweep and append to the same file. The
@@ -31,8 +31,15 @@ def _rows(path: Path) -> list:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
-def _scheme(r):
+def _forcing(r):
     return r["params"].get("scheme", "direct")
+
+
+def _scheme(r):
+    """The forcing scheme, and for carried rows made before the inner fluid's integral followed the
+    spheres (no ``inner_fluid`` key) "carried, fixed-volume inner"."""
+    s = _forcing(r)
+    return s + ", fixed-volume inner" if s == "carried" and "inner_fluid" not in r["params"] else s
 
 
 def _static_match(r, static):
@@ -40,7 +47,7 @@ def _static_match(r, static):
     ``r``, at the U dt/h nearest the suspension's (``None`` where there is none)."""
     p = r["params"]
     x = p["dt"] * p["re"] * MU / (RHO_F * D) * p["d_over_dx"] / D  # U_s dt / h
-    same = [s for s in static if _scheme(s) == _scheme(r) and s["params"]["target_d_over_dx"] == p["target_d_over_dx"]
+    same = [s for s in static if _forcing(s) == _forcing(r) and s["params"]["target_d_over_dx"] == p["target_d_over_dx"]
             and s["params"]["seed"] == p["seed"] and s["params"]["mdf"] == p["mdf"]
             and abs(s["params"]["retraction"] - p["retraction"]) < 1e-6]
     return min(same, key=lambda s: abs(s["params"].get("u_dt_over_h", 0.083) - x), default=None)
@@ -55,6 +62,7 @@ def main(argv=None):
     ap.add_argument("--first-seed", type=int, default=0, help="run seeds from this one on (the table has them all)")
     ap.add_argument("--spheres", type=int, default=64)
     ap.add_argument("--time", type=float, default=0.3)
+    ap.add_argument("--dt", type=float, default=1e-5, help="s (the beds' 1e-5 s; finer grids than d/13 need less: CFL)")
     ap.add_argument("--out", default="benchmarks/results/suspension.jsonl")
     ap.add_argument("--scheme", default="carried", choices=["carried", "direct"])
     ap.add_argument("--static", nargs="+", default=["benchmarks/results/static_arrays.jsonl", "benchmarks/results/ib_convergence.jsonl"],
@@ -71,7 +79,8 @@ def main(argv=None):
             for seed in range(a.first_seed, a.seeds):
                 if (a.scheme, res, seed) in done:
                     continue
-                r = suspension(phi=a.phi, re=a.re, d_over_dx=res, spheres=a.spheres, seed=seed, time=a.time, scheme=a.scheme)
+                r = suspension(phi=a.phi, re=a.re, d_over_dx=res, spheres=a.spheres, seed=seed, time=a.time, dt=a.dt,
+                               scheme=a.scheme)
                 r["params"]["scheme"] = a.scheme
                 r["params"]["target_d_over_dx"] = res
                 rows.append(r)

@@ -74,6 +74,10 @@ def init_bed_state(fluid: FluidState, particles: ParticleState, ib: IBScene) -> 
     return BedState(fluid=fluid, particles=particles, force=z, torque=z, accel=z, alpha=z, marker_force=mf)
 
 
+INNER_FLUID = {"carried": "co-moving integral", "direct": "lagged rigid-body estimate"}
+"""How each ``ib.scheme`` treats a free sphere's inner fluid (recorded in the validation cases' params)."""
+
+
 def inner_momentum_change(inner, vel_new, vel_old, pos, sphere_vel, radius, dt):
     """``(dm, dl)``: the change over one step of the fluid momentum and angular momentum inside each
     sphere, following it (per unit fluid density).

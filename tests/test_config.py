@@ -150,9 +150,11 @@ def test_non_positive_values_refused(key, value):
 
 
 def test_cli_entry_point_no_traceback(tmp_path):
+    """``python -m fluidbed_jax.cli`` turns a config error and a case's value error into exit status 2
+    and one line (the other refusals go through ``main`` in-process: test_bad_input.py)."""
     bad = tmp_path / "bad.toml"
     bad.write_text("[run]\nsteps = = 3\n")
-    for args in (["run", str(bad)], ["run", str(tmp_path / "missing.toml")], ["plan", str(bad)], ["validate", "duct", "--aspect", "0.5"], ["validate", "nope"]):
+    for args in (["run", str(bad)], ["validate", "duct", "--aspect", "0.5"]):
         p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", *args], capture_output=True, text=True, cwd=tmp_path)
         assert p.returncode == 2, (args, p.stderr)
         assert "Traceback" not in p.stderr and p.stderr.startswith("error:"), p.stderr

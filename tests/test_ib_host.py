@@ -76,14 +76,13 @@ def test_host_transfer_derivatives_equal_xla():
         f = spread_all(jnp.cos(U), st, grid)
         return jnp.sum(jnp.sin(U)) + jnp.sum(w * f[2]) + jnp.sum(f[0] ** 2)
 
-    ga = jax.grad(loss, argnums=(0, 1))(fields, X, "xla")
-    gb = jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)(fields, X, "host")
+    grad = jax.jit(jax.grad(loss, argnums=(0, 1)), static_argnums=2)
+    ga, gb = grad(fields, X, "xla"), grad(fields, X, "host")
     for a, b in zip(jax.tree_util.tree_leaves(ga), jax.tree_util.tree_leaves(gb)):
         np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-9)
     dX = jnp.asarray(np.random.default_rng(7).normal(size=X.shape)) * 1e-4
-    ta = jax.jvp(lambda X: loss(fields, X, "xla"), (X,), (dX,))[1]
-    tb = jax.jvp(lambda X: loss(fields, X, "host"), (X,), (dX,))[1]
-    np.testing.assert_allclose(tb, ta, rtol=1e-10)
+    tangent = jax.jit(lambda X, dX, transfer: jax.jvp(lambda X: loss(fields, X, transfer), (X,), (dX,))[1], static_argnums=2)
+    np.testing.assert_allclose(tangent(X, dX, "host"), tangent(X, dX, "xla"), rtol=1e-10)
 
 
 def test_host_transfers_vmap():

@@ -7,6 +7,7 @@ sphere to second order in h / R, so the relative errors must scale as (h / R)^2.
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -23,17 +24,15 @@ def _errors(r_over_h: float, n_pos: int = 6, seed: int = 1):
     grid = Grid((n, n, n), (1.0, 1.0, 1.0), (("periodic", "periodic"),) * 3)
     h = 1.0 / n
     R = r_over_h * h
-    inner = make_inner_integral(grid, R)
+    inner = jax.jit(make_inner_integral(grid, R))
     pos = 0.5 + np.random.default_rng(seed).uniform(-h, h, (n_pos, 3))
+    X = [np.meshgrid(*grid.component_coords(c), indexing="ij") for c in range(3)]
+    V, I = 4.0 / 3.0 * math.pi * R**3, 8.0 * math.pi / 15.0 * R**5
     em, ea = [], []
     for p in pos:
-        vel = []
-        for c in range(3):
-            X = np.meshgrid(*grid.component_coords(c), indexing="ij")
-            r = np.stack([X[a] - p[a] for a in range(3)], -1)
-            vel.append(jnp.asarray(np.cross(OMEGA, r)[..., c] + U[c]))
-        m, ang = inner(tuple(vel), jnp.asarray(p[None]), jnp.asarray(R))
-        V, I = 4.0 / 3.0 * math.pi * R**3, 8.0 * math.pi / 15.0 * R**5
+        vel = tuple(jnp.asarray(np.cross(OMEGA, np.stack([X[c][a] - p[a] for a in range(3)], -1))[..., c] + U[c])
+                    for c in range(3))
+        m, ang = inner(vel, jnp.asarray(p[None]), jnp.asarray(R))
         em.append(np.linalg.norm(np.asarray(m[0]) - V * U) / np.linalg.norm(V * U))
         ea.append(np.linalg.norm(np.asarray(ang[0]) - I * OMEGA) / np.linalg.norm(I * OMEGA))
     return np.array(em), np.array(ea)
@@ -55,32 +54,30 @@ def test_inner_integral_second_order(errors):
 
 
 def test_inner_momentum_of_a_steadily_translating_sphere_follows_it():
-    """A sphere translating at -U through gas at rest (periodic 4 d cube, d/4, Re 32, the carried
+    """A sphere translating at -U through gas at rest (periodic 3 d cube, d/4, Re 32, the carried
     scheme, prescribed motion), started from the static steady state shifted into its frame: its flow
     moves with it, so the change of the fluid momentum inside it, followed over whole cells of travel,
-    vanishes (measured 0.12 % of the drag at d/4, 0.007 % at d/6). Taken over one fixed volume
-    instead, the same change holds the flux of the smeared interface's momentum, a thrust along the
-    motion of 15 % of the drag at d/4 and 6 % at d/6, which made a settling sphere 9 % too fast
-    (ten Cate's E4 at d/6: benchmarks/RESULTS.md)."""
+    vanishes (measured 0.10 % of the drag here, 0.12 % in a 4 d cube, 0.007 % at d/6). Taken over one
+    fixed volume instead, the same change holds the flux of the smeared interface's momentum, a thrust
+    along the motion of 14 % of the drag here (15 % in a 4 d cube, 6 % at d/6), which made a settling
+    sphere 9 % too fast (ten Cate's E4 at d/6: benchmarks/RESULTS.md)."""
     import dataclasses
-
-    import jax
 
     from fluidbed_jax.cases._arrays import layout_for, steady_periodic
     from fluidbed_jax.coupled import inner_momentum_change
     from fluidbed_jax.ib.retraction import calibrated_retraction
     from fluidbed_jax.ib.step import IBParams, IBScene, Spheres, init_ib_state, make_ib_step
 
-    box, n, R, U, x = 4.0, 16, 0.5, 1.0, 0.1  # x = U dt / h: 10 steps per cell of travel
+    box, n, R, U, x = 3.0, 12, 0.5, 1.0, 0.1  # x = U dt / h: 10 steps per cell of travel
     r_d = calibrated_retraction(4.0)
-    st = steady_periodic([[2.0, 2.0, 2.0]], R, (box,) * 3, (n,) * 3, density=1.0, viscosity=1.0 / 32, velocity=U,
+    st = steady_periodic([[1.5, 1.5, 1.5]], R, (box,) * 3, (n,) * 3, density=1.0, viscosity=1.0 / 32, velocity=U,
                          retraction=r_d, scheme="carried", dtype="float32", tol=1e-3, u_dt_over_h=x)
     grid, f32 = st["grid"], jnp.float32
     scene = IBScene(n_spheres=1, layout=layout_for(R, grid.spacing[0], r_d), kernel="roma3", iterations=1,
                     scheme="carried", motion="prescribed")
     fl = st["state"].fluid
     fluid = dataclasses.replace(fl, vel=(fl.vel[0] - U,) + tuple(fl.vel[1:]))
-    pos = jnp.asarray([[2.0, 2.0, 2.0]], f32)
+    pos = jnp.asarray([[1.5, 1.5, 1.5]], f32)
     state = init_ib_state(fluid, Spheres(pos=pos, vel=jnp.asarray([[-U, 0.0, 0.0]], f32), omega=jnp.zeros_like(pos)),
                           scene, grid, jnp.asarray(R, f32))
     state = dataclasses.replace(state, marker_force=st["state"].marker_force)

@@ -106,21 +106,22 @@ def test_helmholtz_solves_the_stencil_the_step_applies():
     ``laplacian(pad_velocity(e))`` of every unit vector e, assembled into a matrix (not the solver's
     own 1-D matrices). On the unknowns -- every face but the two boundary faces of the component's
     own bounded axis, which the boundary condition sets -- the assembled stencil equals the solver's
-    Kronecker sum exactly, and the solver's solution equals a dense solve with it."""
+    Kronecker sum to round-off, and the solver's solution equals a dense solve with it."""
     g = Grid((5, 4, 6), (1.0, 0.8, 1.2), BED)
     a = 0.013
     for c in range(3):
         shape = g.component_shape(c)
         n = int(np.prod(shape))
         unit = jnp.eye(n, dtype=jnp.float64).reshape((n,) + shape)
-        A = np.asarray(jax.vmap(lambda e: ops.laplacian(ops.pad_velocity(e, c, g), g))(unit)).reshape(n, n).T
+        A = np.asarray(jax.jit(jax.vmap(lambda e: ops.laplacian(ops.pad_velocity(e, c, g), g)))(unit)).reshape(n, n).T
         idx = np.arange(n).reshape(shape)
         fixed = np.concatenate([np.take(idx, 0, axis=c).ravel(), np.take(idx, shape[c] - 1, axis=c).ravel()])
         free = np.setdiff1d(idx.ravel(), fixed)
         mats = velocity_line_matrices(g, c)
         kron = (np.kron(np.kron(mats[0], np.eye(shape[1])), np.eye(shape[2])) + np.kron(np.kron(np.eye(shape[0]), mats[1]), np.eye(shape[2]))
                 + np.kron(np.kron(np.eye(shape[0]), np.eye(shape[1])), mats[2]))
-        np.testing.assert_array_equal(A[np.ix_(free, free)], kron[np.ix_(free, free)])
+        # to round-off (entries O(100); the compiled stencil may sum in another order)
+        np.testing.assert_allclose(A[np.ix_(free, free)], kron[np.ix_(free, free)], rtol=1e-14, atol=1e-12)
         np.testing.assert_array_equal(kron[np.ix_(free, fixed)], 0.0)  # the unknowns do not see the set faces
         r = np.random.default_rng(c).standard_normal(shape)
         x = np.asarray(FastDiagSolver.from_matrices(mats, np.float64).solve(jnp.asarray(r), 1.0, -a)).ravel()

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..coupled import BedParams, init_bed_state, make_bed_step
+from ..coupled import INNER_FLUID, BedParams, init_bed_state, make_bed_step
 from ..config import MIN_FREE_DENSITY_RATIO
 from ..driver import rollout
 from ..fluid.step import FluidParams, zero_state
@@ -261,7 +261,7 @@ def ten_cate(experiment="E4", d_over_dx=8.0, kernel="roma3", scheme="carried", r
         "ten-cate",
         {"experiment": experiment, "d_over_dx": d_over_dx, "width_mm": width, "rho_ratio": ratio, "ga": ga, "cells": list(info["cells"]),
          "kernel": kernel, "scheme": scheme, "retraction": retraction, "mdf": mdf, "precision": precision,
-         "inner_fluid": "co-moving integral" if scheme == "carried" else "lagged rigid-body estimate",
+         "inner_fluid": INNER_FLUID[scheme],
          "dt": info["dt"] * d / u_unit, "u_dt_over_h": info["dt"] * info["u_est"] * d_over_dx, "steps": len(w), "compile_s": info["compile_s"]},
         {"u_max": float(speed[k]), "t_u_max": float(t[k]), "re_max": float(speed[k] * d * rho_f / mu), "z_at": z_at},
         {"u_max": u_peak, "re_max": u_peak * d * rho_f / mu, "u_inf": u_inf, "re": u_inf * d * rho_f / mu,

@@ -38,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..coupled import INNER_FLUID
 from ._common import ib_options, require_precision, result
 from .random_array import random_array_positions
 from .sc_array import check_ib_options
@@ -163,6 +164,7 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
         "suspension",
         {"phi": phi, "re": re, "d_over_dx": float(D / cfg.spacing[0]), "cells": cfg.domain.cells[0], "spheres": spheres,
          "seed": seed, "time": steps * dt, "dt": dt, "steps": steps, "kernel": kernel, "scheme": scheme, "retraction": cfg.ib.retraction, "mdf": mdf,
+         "inner_fluid": INNER_FLUID[scheme],
          "u_dt_over_h": dt * (re * MU / (RHO_F * D)) / cfg.spacing[0], "viscous_number": MU / RHO_F * dt / cfg.spacing[0] ** 2,
          "precision": precision, "box_over_d": cfg.domain.size[0] / D, "compile_s": t_compile},
         {"F": F, "F_standard_error": se, "force_over_weight": f_total / weight, "ratio_eq1": ratio_eq1,
