@@ -1,15 +1,19 @@
 """The step of a config's scene at two revisions of the code, side by side in one process.
 
     python benchmarks/ab_scene_step.py --old-rev REV [--config configs/demo.toml ...] [--steps 5] [--rounds 7]
+        [--rename OLD_PATH=NEW_PATH ...]
 
 For each config, the old revision's ``fluidbed_jax`` (extracted by ``git archive`` and imported
 under another name) and the working tree's build the scene, initial state, parameters and step
 from the same config; both steps are traced (their jaxprs compared as text: equal text means the
 same computation, so a refactor that leaves it equal cannot change speed or results), compiled as a
-``lax.scan`` of ``--steps`` steps, run from the same state (the largest difference of the final
-states is printed) and timed interleaved, one call of each per round. Prints per config the
-compile times, the median ms/step of each and the median of the per-round ratios old / new;
-appends them to ``benchmarks/results/ab_scene_step.jsonl``.
+``lax.scan`` of ``--steps`` steps, run from the same state and timed interleaved, one call of each
+per round. The final states are compared field by field, matched by their pytree key paths (a field
+renamed or moved between the revisions is matched by ``--rename OLD_PATH=NEW_PATH``, the paths as
+printed); every field must be matched, of the same shape and dtype, and bitwise equal. Prints per
+config the compile times, the median ms/step of each, the median and the quartiles of the
+per-round ratios old / new, and the comparison; appends them to
+``benchmarks/results/ab_scene_step.jsonl``. Exit status 1 when a field is unmatched or differs.
 """
 
 import argparse
@@ -44,6 +48,28 @@ def build(pkg: str, config: str, steps: int):
     return compiled, state, params, jaxpr, time.perf_counter() - t0
 
 
+def compare_states(new, old, rename: dict) -> dict:
+    """Field-by-field comparison of two final states: ``unmatched`` (paths of either state without a
+    partner, after ``rename`` maps old paths to new ones), ``mismatched`` (shape or dtype), and per
+    matched field whether it is bitwise equal and its largest absolute difference."""
+    named = [{jax.tree_util.keystr(k): np.asarray(v) for k, v in jax.tree_util.tree_flatten_with_path(s)[0]} for s in (new, old)]
+    old_named = {rename.get(k, k): v for k, v in named[1].items()}
+    unmatched = sorted((set(named[0]) ^ set(old_named)))
+    mismatched, differ, diff = [], [], 0.0
+    for k in sorted(set(named[0]) & set(old_named)):
+        a, b = named[0][k], old_named[k]
+        if a.shape != b.shape or a.dtype != b.dtype:
+            mismatched.append(f"{k}: {a.dtype}{list(a.shape)} against {b.dtype}{list(b.shape)}")
+            continue
+        if not np.array_equal(a, b, equal_nan=True):
+            differ.append(k)
+            if a.size and np.issubdtype(a.dtype, np.number):
+                diff = max(diff, float(np.max(np.abs(a.astype(float) - b.astype(float)))))
+    return {"compared": len(set(named[0]) & set(old_named)) - len(mismatched), "unmatched": unmatched,
+            "mismatched": mismatched, "not_bitwise_equal": differ, "max_state_difference": diff,
+            "ok": not (unmatched or mismatched or differ)}
+
+
 def _timed(f, *args):
     t0 = time.perf_counter()
     out = f(*args)
@@ -57,7 +83,14 @@ def main(argv=None):
     ap.add_argument("--config", nargs="+", default=["configs/demo.toml"])
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--rename", nargs="+", default=[], metavar="OLD_PATH=NEW_PATH",
+                    help="a state field's key path at the old revision and at the new one")
     a = ap.parse_args(argv)
+    try:
+        rename = dict(item.split("=", 1) for item in a.rename)
+    except ValueError:
+        ap.error(f"--rename {a.rename}: each item is OLD_PATH=NEW_PATH")
+    ok = True
     out_path = ROOT / "benchmarks" / "results" / "ab_scene_step.jsonl"
     with tempfile.TemporaryDirectory() as tmp:
         old = old_package(a.old_rev, Path(tmp))
@@ -66,12 +99,8 @@ def main(argv=None):
             old_c, st_o, pa_o, old_jx, old_compile = build(old, config, a.steps)
             s_new, _ = _timed(new_c, st, pa)
             s_old, _ = _timed(old_c, st_o, pa_o)
-            # leaves matched by their path (a field added to a state between the revisions is left out)
-            named = [{jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_flatten_with_path(s)[0]} for s in (s_new, s_old)]
-            common = [k for k in named[0] if k in named[1] and np.shape(named[0][k]) == np.shape(named[1][k])]
-            diff = max((float(np.max(np.abs(np.asarray(named[0][k], float) - np.asarray(named[1][k], float))))
-                        if np.size(named[0][k]) else 0.0) for k in common)
-            only_new = sorted(set(named[0]) - set(common))
+            cmp = compare_states(s_new, s_old, rename)
+            ok &= cmp["ok"]
             t_new, t_old, ratio = [], [], []
             for _ in range(a.rounds):
                 _, tn = _timed(new_c, st, pa)
@@ -81,15 +110,17 @@ def main(argv=None):
                 ratio.append(to / tn)
             row = {
                 "config": config, "old_rev": a.old_rev, "steps": a.steps, "rounds": a.rounds,
-                "jaxpr_equal": new_jx == old_jx, "max_state_difference": diff, "fields_not_compared": only_new,
+                "jaxpr_equal": new_jx == old_jx, "states": cmp,
                 "compile_s": {"new": new_compile, "old": old_compile},
                 "ms_per_step": {"new": 1e3 * statistics.median(t_new) / a.steps, "old": 1e3 * statistics.median(t_old) / a.steps},
                 "ratio_old_over_new": statistics.median(ratio),
+                "ratio_quartiles": [float(q) for q in np.percentile(ratio, [25, 75])],
             }
             print(json.dumps(row))
             with open(out_path, "a") as f:
                 f.write(json.dumps(row) + "\n")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

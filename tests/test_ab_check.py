@@ -1,0 +1,42 @@
+"""The A/B check of a refactor (benchmarks/ab_scene_step.py): every field of the two final states is
+matched and bitwise equal, or the check fails and names the field."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+from ab_scene_step import compare_states  # noqa: E402
+
+
+def _state(**over):
+    s = {"fluid": {"vel": np.arange(6.0, dtype=np.float32), "p": np.ones(3, np.float32)}, "step": np.int32(4)}
+    for k, v in over.items():
+        s["fluid"][k] = v
+    return s
+
+
+def test_equal_states_pass():
+    r = compare_states(_state(), _state(), {})
+    assert r["ok"] and r["compared"] == 3
+
+
+def test_a_field_without_partner_fails_and_is_named():
+    r = compare_states(_state(extra=np.zeros(2)), _state(), {})
+    assert not r["ok"] and r["unmatched"] == ["['fluid']['extra']"]
+
+
+def test_a_renamed_field_is_matched_through_the_map():
+    old = {"fluid": {"velocity": np.arange(6.0, dtype=np.float32), "p": np.ones(3, np.float32)}, "step": np.int32(4)}
+    assert not compare_states(_state(), old, {})["ok"]
+    assert compare_states(_state(), old, {"['fluid']['velocity']": "['fluid']['vel']"})["ok"]
+
+
+def test_one_ulp_or_a_dtype_change_fails():
+    v = np.arange(6.0, dtype=np.float32)
+    v[3] = np.nextafter(v[3], np.float32(10))
+    r = compare_states(_state(vel=v), _state(), {})
+    assert not r["ok"] and r["not_bitwise_equal"] == ["['fluid']['vel']"] and 0 < r["max_state_difference"] < 1e-6
+    r = compare_states(_state(p=np.ones(3, np.float64)), _state(), {})
+    assert not r["ok"] and len(r["mismatched"]) == 1
