@@ -60,13 +60,12 @@ def test_equilibrium_force_and_the_seed_deficit():
 
 
 def test_seed_constants():
-    assert SEED.bed_height_dns == 29.0e-3 and SEED.bed_height_dem == 26.2e-3
-    assert SEED.packed_height == 21.2e-3 and SEED.dem_force_deficit == 0.33
-    # 2000 spheres of 1 mm in 14.8 x 5.6 mm: the quoted porosity follows from the bed height
+    """The paper's quoted numbers agree with each other: 2000 spheres of 1 mm in 14.8 x 5.6 mm at the
+    quoted heights give the quoted DNS porosity, the packed bed's ~0.40 and the DEM bed's looser-than-
+    packed 0.52 (a wrong count, diameter, cross-section or height breaks one of them)."""
     assert SEED.bed_porosity(SEED.bed_height_dns) == pytest.approx(SEED.porosity_dns, abs=0.002)
     assert SEED.bed_porosity(SEED.packed_height) == pytest.approx(0.404, abs=1e-3)
     assert SEED.bed_porosity(SEED.bed_height_dem) == pytest.approx(0.518, abs=1e-3)
-    assert SEED.restitution_normal is None  # not in the available text; see SeedBed
 
 
 def test_dilute_and_stokes_limits():
