@@ -163,7 +163,8 @@ def test_bed_run_restarted_with_host_transfers(tmp_path):
 
 def test_loops_are_compiled_once_into_the_cache_directory():
     """The loops are imported from a generated module in ``cache_dir()`` with numba's disk cache on:
-    after one call each dispatcher has looked up (hit or missed) its cache entry there."""
+    after one call, a fresh dispatcher of the same function and options (what the next process
+    builds) loads every compiled signature from that cache and compiles none."""
     interp, spread = host._kernels("roma3")
     grid = GRIDS["bed"]
     X = _markers(grid, 16, 3)
@@ -174,7 +175,14 @@ def test_loops_are_compiled_once_into_the_cache_directory():
     for disp in (interp, spread):
         assert Path(disp.py_func.__code__.co_filename).parent == folder
         assert Path(disp.stats.cache_path) == folder / "__pycache__"
-    assert sum(interp.stats.cache_hits.values()) + sum(interp.stats.cache_misses.values()) >= 1
+    import numba
+
+    options = {k: v for k, v in interp.targetoptions.items() if k != "nopython"}  # njit sets it
+    fresh = numba.njit(cache=True, **options)(interp.py_func)
+    for sig in interp.signatures:
+        fresh.compile(sig)
+    assert sum(fresh.stats.cache_hits.values()) == len(interp.signatures) >= 1
+    assert not fresh.stats.cache_misses
 
 
 def test_cache_keeps_the_most_recently_written_loop_modules(tmp_path):
