@@ -53,10 +53,15 @@ def compare_states(new, old, rename: dict) -> dict:
     partner, after ``rename`` maps old paths to new ones), ``mismatched`` (shape or dtype), and per
     matched field whether it is bitwise equal and its largest absolute difference."""
     named = [{jax.tree_util.keystr(k): np.asarray(v) for k, v in jax.tree_util.tree_flatten_with_path(s)[0]} for s in (new, old)]
+    unknown = sorted(set(rename) - set(named[1]))
+    if unknown:
+        raise ValueError(f"--rename {unknown}: not key paths of the old state (they are {sorted(named[1])})")
     old_named = {rename.get(k, k): v for k, v in named[1].items()}
-    unmatched = sorted((set(named[0]) ^ set(old_named)))
+    # two old fields renamed onto one path: neither is matched
+    clash = {k for k in old_named if sum(rename.get(o, o) == k for o in named[1]) > 1}
+    unmatched = sorted((set(named[0]) ^ set(old_named)) | clash)
     mismatched, differ, diff = [], [], 0.0
-    for k in sorted(set(named[0]) & set(old_named)):
+    for k in sorted((set(named[0]) & set(old_named)) - clash):
         a, b = named[0][k], old_named[k]
         if a.shape != b.shape or a.dtype != b.dtype:
             mismatched.append(f"{k}: {a.dtype}{list(a.shape)} against {b.dtype}{list(b.shape)}")
@@ -64,8 +69,9 @@ def compare_states(new, old, rename: dict) -> dict:
         if not np.array_equal(a, b, equal_nan=True):
             differ.append(k)
             if a.size and np.issubdtype(a.dtype, np.number):
-                diff = max(diff, float(np.max(np.abs(a.astype(float) - b.astype(float)))))
-    return {"compared": len(set(named[0]) & set(old_named)) - len(mismatched), "unmatched": unmatched,
+                d = np.abs(a.astype(float) - b.astype(float))
+                diff = max(diff, float(np.max(np.where(a == b, 0.0, np.where(np.isnan(d), np.inf, d)))))
+    return {"compared": len((set(named[0]) & set(old_named)) - clash) - len(mismatched), "unmatched": unmatched,
             "mismatched": mismatched, "not_bitwise_equal": differ, "max_state_difference": diff,
             "ok": not (unmatched or mismatched or differ)}
 
@@ -90,6 +96,8 @@ def main(argv=None):
         rename = dict(item.split("=", 1) for item in a.rename)
     except ValueError:
         ap.error(f"--rename {a.rename}: each item is OLD_PATH=NEW_PATH")
+    if len(set(rename.values())) != len(rename):
+        ap.error(f"--rename {a.rename}: two old paths renamed onto one new path")
     ok = True
     out_path = ROOT / "benchmarks" / "results" / "ab_scene_step.jsonl"
     with tempfile.TemporaryDirectory() as tmp:

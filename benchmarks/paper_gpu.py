@@ -56,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--parts-start", default="configs/paper_bed_fluidized_start.npy")
     ap.add_argument("--schemes", nargs="+", choices=sorted(SCHEMES), default=["config"])
     args = ap.parse_args(argv)
+    if len(set(args.schemes)) != len(args.schemes):
+        ap.error(f"--schemes {' '.join(args.schemes)}: each scheme once")
     t_script = time.perf_counter()
 
     import jax
@@ -76,7 +78,10 @@ def main(argv=None) -> int:
         (out / "paper_gpu.json").write_text(json.dumps(json_safe(report), indent=1, default=str))  # kept if the run fails
     for i, name in enumerate(args.schemes):
         budget = (args.budget_s - (time.perf_counter() - t_script)) / (len(args.schemes) - i)
-        report[name] = run_budget(cfg.replace(SCHEMES[name]), out / f"paper_bed_{name}.h5", budget, args)
+        try:
+            report[name] = run_budget(cfg.replace(SCHEMES[name]), out / f"paper_bed_{name}.h5", budget, args)
+        except Exception as exc:  # noqa: BLE001 -- keep the other scheme's run and the timings so far
+            report[name] = {"error": f"{type(exc).__name__}: {exc}"}
         print(json.dumps({name: report[name]}, default=str), flush=True)
         (out / "paper_gpu.json").write_text(json.dumps(json_safe(report), indent=1, default=str))
     report["script_wall_s"] = time.perf_counter() - t_script

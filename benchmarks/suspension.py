@@ -10,7 +10,7 @@ the direct scheme's); rows already there are skipped, so the sweep continues whe
 here, so that two processes (one per core) can share a sweep and append to the same file. The
 seeds start from the same random arrays as ``benchmarks/static_arrays.py`` (same phi, spheres and
 seed), so the table sets the moving suspension's drag beside the static array's of the same
-scheme, retraction, d/dx and seed at the nearest U dt/h (the suspension's is the beds': U_s 1e-5 s / h):
+scheme, retraction, d/dx and seed at the U dt/h nearest the suspension's U_s dt / h:
 for ``carried`` from ``benchmarks/ib_convergence.py``'s rows, for ``direct`` from ``--static``.
 """
 
@@ -72,12 +72,12 @@ def main(argv=None):
     out = Path(a.out)
     rows = _rows(out)
     rows = [r for r in rows if r["params"]["spheres"] == a.spheres and round(r["params"]["phi"], 6) == round(a.phi, 6)]
-    done = {(_scheme(r), r["params"]["target_d_over_dx"], r["params"]["seed"]) for r in rows}
+    done = {(_scheme(r), r["params"]["target_d_over_dx"], r["params"]["seed"], r["params"]["dt"]) for r in rows}
     if not a.table_only:
         out.parent.mkdir(parents=True, exist_ok=True)
         for res in a.d_over_dx:
             for seed in range(a.first_seed, a.seeds):
-                if (a.scheme, res, seed) in done:
+                if (a.scheme, res, seed, a.dt) in done:
                     continue
                 r = suspension(phi=a.phi, re=a.re, d_over_dx=res, spheres=a.spheres, seed=seed, time=a.time, dt=a.dt,
                                scheme=a.scheme)
@@ -92,11 +92,11 @@ def main(argv=None):
                       f"T/U_s^2 = {m['granular_temperature_over_us2']:.2e} ({r['wall_s']:.0f} s)", flush=True)
     static = [r for f in a.static for r in _rows(Path(f))
               if r["params"]["spheres"] == a.spheres and round(r["params"]["phi"], 6) == round(a.phi, 6)]
-    print("| scheme | d/dx | retraction (h) | seeds | F (moving) | F (static, same seeds) | static U dt/h | moving / static | "
-          "F/W | ratio_eq1 (Beetstra) | T / U_s^2 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for scheme, res in sorted({(_scheme(r), r["params"]["target_d_over_dx"]) for r in rows}):
-        rs = [r for r in rows if _scheme(r) == scheme and r["params"]["target_d_over_dx"] == res]
+    print("| scheme | d/dx | dt (s) | retraction (h) | seeds | F (moving) | F (static, same seeds) | static U dt/h | "
+          "moving / static | F/W | ratio_eq1 (Beetstra) | T / U_s^2 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for scheme, res, dt in sorted({(_scheme(r), r["params"]["target_d_over_dx"], r["params"]["dt"]) for r in rows}):
+        rs = [r for r in rows if _scheme(r) == scheme and r["params"]["target_d_over_dx"] == res and r["params"]["dt"] == dt]
         f = np.array([r["measured"]["F"] for r in rs])
         se = np.std(f, ddof=1) / math.sqrt(len(f)) if len(f) > 1 else math.nan
         st = [_static_match(r, static) for r in rs]
@@ -106,7 +106,7 @@ def main(argv=None):
         col = lambda k: np.mean([r["measured"][k] for r in rs])  # noqa: E731
         ps = f"{np.mean(fs):.2f} ({fs.size})" if fs.size else "n/a"
         pm = f"{np.mean(pair):.3f} +- {np.std(pair, ddof=1) / math.sqrt(pair.size):.3f}" if pair.size > 1 else "n/a"
-        print(f"| {scheme} | {rs[0]['params']['d_over_dx']:.2f} | {rs[0]['params']['retraction']:.3f} | {len(rs)} | "
+        print(f"| {scheme} | {rs[0]['params']['d_over_dx']:.2f} | {dt:.3g} | {rs[0]['params']['retraction']:.3f} | {len(rs)} | "
               f"{np.mean(f):.2f} +- {se:.2f} | {ps} | {', '.join(map(str, xs)) or 'n/a'} | {pm} | "
               f"{col('force_over_weight'):.3f} | {col('ratio_eq1'):.3f} | {col('granular_temperature_over_us2'):.2e} |")
     return 0

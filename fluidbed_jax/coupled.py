@@ -44,7 +44,7 @@ from .fluid.step import FluidParams, FluidState, make_fluid_stages
 from .grid import Grid
 from .ib.inner import make_inner_integral
 from .ib.kernels import KERNELS
-from .ib.step import IBScene, make_held_ib_stage, uniform_spacing
+from .ib.step import SCHEMES, IBScene, make_held_ib_stage, uniform_spacing
 from .particles import ParticleParams, ParticleScene, ParticleState, make_advance
 
 
@@ -76,6 +76,7 @@ def init_bed_state(fluid: FluidState, particles: ParticleState, ib: IBScene) -> 
 
 INNER_FLUID = {"carried": "co-moving integral", "direct": "lagged rigid-body estimate"}
 """How each ``ib.scheme`` treats a free sphere's inner fluid (recorded in the validation cases' params)."""
+assert set(INNER_FLUID) == set(SCHEMES), "every forcing scheme states its inner-fluid treatment"
 
 
 def inner_momentum_change(inner, vel_new, vel_old, pos, sphere_vel, radius, dt):

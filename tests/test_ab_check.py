@@ -5,6 +5,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 from ab_scene_step import compare_states  # noqa: E402
@@ -40,3 +41,12 @@ def test_one_ulp_or_a_dtype_change_fails():
     assert not r["ok"] and r["not_bitwise_equal"] == ["['fluid']['vel']"] and 0 < r["max_state_difference"] < 1e-6
     r = compare_states(_state(p=np.ones(3, np.float64)), _state(), {})
     assert not r["ok"] and len(r["mismatched"]) == 1
+
+
+def test_two_old_fields_renamed_onto_one_fail():
+    """A field dropped at the new revision cannot hide behind a rename onto a field that stayed."""
+    old = {"a": np.zeros(2), "b": np.zeros(2)}
+    r = compare_states({"b": np.zeros(2)}, old, {"['a']": "['b']"})
+    assert not r["ok"] and "['b']" in r["unmatched"]
+    with pytest.raises(ValueError, match="not key paths"):
+        compare_states({"b": np.zeros(2)}, old, {"['c']": "['b']"})

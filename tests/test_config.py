@@ -158,6 +158,7 @@ def test_cli_entry_point_no_traceback(tmp_path):
         p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", *args], capture_output=True, text=True, cwd=tmp_path)
         assert p.returncode == 2, (args, p.stderr)
         assert "Traceback" not in p.stderr and p.stderr.startswith("error:"), p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1, p.stderr
 
 
 def test_reference_config_documents_every_key():

@@ -90,8 +90,10 @@ def test_inner_momentum_of_a_steadily_translating_sphere_follows_it():
     def one(s):
         new = step(s, params)
         dm, _ = inner_momentum_change(inner, new.fluid.vel, s.fluid.vel, s.spheres.pos, s.spheres.vel, R, dt)
-        return new, (dm[0, 0] / dt, new.force[0, 0])
+        fixed = inner(new.fluid.vel, s.spheres.pos, R)[0] - inner(s.fluid.vel, s.spheres.pos, R)[0]  # one volume
+        return new, (dm[0, 0] / dt, fixed[0, 0] / dt, new.force[0, 0])
 
-    _, (rate, drag) = jax.lax.scan(lambda s, _: one(s), state, None, length=40)
-    rate, drag = np.asarray(rate[10:]), np.asarray(drag[10:])  # the last three cells of travel
+    _, (rate, rate_fixed, drag) = jax.lax.scan(lambda s, _: one(s), state, None, length=40)
+    rate, rate_fixed, drag = (np.asarray(a[10:]) for a in (rate, rate_fixed, drag))  # the last three cells of travel
     assert abs(rate.mean()) < 0.005 * drag.mean(), (rate.mean(), drag.mean())
+    assert abs(rate_fixed.mean()) > 0.05 * drag.mean(), (rate_fixed.mean(), drag.mean())  # what the test tells apart

@@ -176,7 +176,7 @@ def settling(d_over_dx=8.0, rho_ratio=4.0, ga=20.0, box=6.0, height=14.0, kernel
         "settling",
         {"d_over_dx": d_over_dx, "rho_ratio": rho_ratio, "ga": ga, "box": box, "height": H, "cells": list(cells),
          "kernel": kernel, "scheme": scheme, "retraction": retraction, "mdf": mdf, "precision": precision, "dt": dt,
-         "u_dt_over_h": dt * info["u_est"] * d_over_dx, "steps": len(w_hist),
+         "inner_fluid": INNER_FLUID[scheme], "u_dt_over_h": dt * info["u_est"] * d_over_dx, "steps": len(w_hist),
          "compile_s": compile_s},
         {"re_terminal": re_t, "t95": (k95 + 1) * dt * ug / d, "re_change_last_2d": float(re_t / re_hist[k_before] - 1.0)},
         {"re_terminal_schiller_naumann_unbounded": re_sn, "confinement_factor_stokes": haberman_sayre(1.0 / box),
