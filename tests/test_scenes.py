@@ -125,8 +125,9 @@ def test_escape_through_outflow_is_an_error(tmp_path):
                fluid={"enabled": False}, run={"steps": 100, "chunk": 50, "dt": 2e-5})
     with pytest.raises(fb.simulate.SimulationError, match=r"sphere\(s\) \[0\] left the box"):
         fb.run(cfg, tmp_path / "e.h5")
-    with fb.open_run(tmp_path / "e.h5") as ds:  # the file keeps what was finished
-        assert int(ds["diag_step"][-1]) >= 0
+    with fb.open_run(tmp_path / "e.h5") as ds:  # the file keeps what was finished, and not the failed chunk
+        assert ds["diag_step"].values.tolist() == [0] and ds["step"].values.tolist() == [0]
+        np.testing.assert_array_equal(ds["particle_position"].values[0], [[0.002, 0.0015, 0.0075]])
 
 
 @pytest.mark.slow
