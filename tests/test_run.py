@@ -161,6 +161,29 @@ def test_sweep_reuses_compiled_chunk(cfg):
     assert not np.allclose(outs[0].vel[0], outs[2].vel[0])
 
 
+def _check_memory_plan(cfg):
+    """The plan's state memory is the bytes of the state the run builds, on 64 times the test grid
+    (where the fields dominate the scalars): the plan counts one value per cell for u, v, w and p,
+    the state holds n + 1 faces along each velocity's own axis, so the plan is low by
+    sum(1 / n_a) / 4 (2.2 % here; measured 2.5 %), and 0.5 % more is allowed for the scalars. The
+    80 GB flag follows the peak estimate: the same bed 80 times larger per axis (3.9e8 cells,
+    float64) does not fit."""
+    import jax
+
+    from fluidbed_jax.cli import plan_dict
+
+    scaled = lambda k: cfg.replace({"domain.size": [k * x for x in cfg.domain.size],  # noqa: E731
+                                    "domain.cells": [k * n for n in cfg.domain.cells]})
+    c4 = scaled(4)
+    state = fb.initial_state(c4, fb.scene_from_config(c4))
+    actual = sum(x.nbytes for x in jax.tree_util.tree_leaves(state)) / 1e6
+    p4 = plan_dict(c4)
+    faces = sum(1.0 / n for n in c4.domain.cells) / 4
+    assert 0.0 <= 1.0 - p4["state_memory_MB"] / actual < faces + 0.005 and p4["fits_80GB_gpu"]
+    p80 = plan_dict(scaled(80))
+    assert p80["peak_memory_estimate_MB"] > 80e3 and not p80["fits_80GB_gpu"]
+
+
 def test_cli_run_plan_validate(tmp_path, capsys):
     cfgfile = tmp_path / "bed.toml"
     lines = []
@@ -182,7 +205,8 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     capsys.readouterr()
     assert main(["plan", str(cfgfile), "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
-    assert plan["n_cells"] == 8 * 6 * 16 and plan["fits_80GB_gpu"]
+    assert plan["n_cells"] == 8 * 6 * 16
+    _check_memory_plan(fb.load_config(cfgfile))
     assert main(["validate", "duct", "--aspect", "0", "--n", "8", "--json"]) == 0
     v = json.loads(capsys.readouterr().out)
     assert set(v) == {"case", "params", "measured", "reference", "error", "wall_s"}
