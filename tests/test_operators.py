@@ -145,7 +145,8 @@ def test_laplacian_of_quadratic_exact_and_tangential_ghost_zero_at_wall():
 def test_predictor_boundary_faces(name):
     """The explicit predictor u* = u + dt (AB2(H) - grad p / rho) with its boundary faces: walls 0,
     inflow U0, outflow a copy of the interior face beside it (that plane is computed apart from the
-    full field, ``operators.outflow_faces``), every interior face as the formula gives it."""
+    full field, ``operators.outflow_faces``), every interior face as the formula gives it with the
+    tendency built here from the operators."""
     from fluidbed_jax.fluid.step import FluidState, make_fluid_stages
 
     g = _grid(CASES[name])
@@ -157,9 +158,16 @@ def test_predictor_boundary_faces(name):
                     step=jnp.asarray(3, jnp.int32))
     predict, _ = make_fluid_stages(g, np.float64)
     vel, H = jax.jit(predict)(st, params)
+    # the tendency from the operators (each tested above): -div(u u) + nu lap u + f
+    padded = tuple(ops.pad_velocity(st.vel[c], c, g) for c in range(3))
+    conv = ops.convection_all(padded, g)
+    nu = params.viscosity / params.density
+    H_ref = [-conv[c] + nu * ops.laplacian(padded[c], g) + params.body_force[c] for c in range(3)]
     for c in range(3):
+        np.testing.assert_allclose(np.asarray(H[c]), np.asarray(H_ref[c]), rtol=1e-13, atol=1e-13)
         u = np.asarray(vel[c])
-        want = np.asarray(st.vel[c] + params.dt * (1.5 * H[c] - 0.5 * st.tendency[c] - ops.gradient(st.p, c, g) / params.density))
+        want = np.asarray(st.vel[c] + params.dt * (1.5 * H_ref[c] - 0.5 * st.tendency[c]
+                                                     - ops.gradient(st.p, c, g) / params.density))
         if g.periodic(c):
             np.testing.assert_allclose(u, want, rtol=1e-13, atol=1e-13)
             continue
