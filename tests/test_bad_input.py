@@ -187,9 +187,16 @@ def test_analyze_and_xdmf_of_a_foreign_truncated_or_absent_file(tmp_path):
         _assert_refused(*_cli(["xdmf", name], tmp_path), name)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
 def test_unwritable_output_directory(tmp_path):
-    (tmp_path / "c.toml").write_text(_toml(GOOD))
+    """An output whose folder cannot be made (its parent is a file: refused to root as well) is
+    refused by name and the file in its way is left as it was; a read-only folder likewise where
+    permissions bind (not for root)."""
+    text = _toml(GOOD)
+    (tmp_path / "c.toml").write_text(text)
+    _assert_refused(*_cli(["run", "c.toml", "--out", "c.toml/o.h5", "--no-progress"], tmp_path), "c.toml/o.h5")
+    assert (tmp_path / "c.toml").read_text() == text
+    if os.geteuid() == 0:
+        return
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(stat.S_IRUSR | stat.S_IXUSR)

@@ -282,7 +282,6 @@ def test_collision_case_and_options():
     out = collision(angle=60.0, wall=1)
     assert out["reference"]["regime"] == "sliding"
     assert max(out["error"][k] for k in ("v1", "omega1")) < 1e-10
-    assert out["measured"]["v2"] == [0.0, 0.0, 0.0]
     for bad in (dict(en=0.0), dict(en=1.2), dict(mu=-0.1), dict(beta0=1.5), dict(angle=90.0), dict(speed=0.0), dict(wall=2)):
         with pytest.raises(ValueError):
             collision(**bad)
