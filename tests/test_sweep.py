@@ -24,10 +24,28 @@ def test_members_are_the_product_last_key_fastest():
         {"a.x": 1, "b.y": "p"}, {"a.x": 1, "b.y": "q"}, {"a.x": 2, "b.y": "p"}, {"a.x": 2, "b.y": "q"}]
 
 
-def test_sweep_members_equal_separate_runs(tmp_path, capsys):
+def test_sweep_members_equal_separate_runs(tmp_path, capsys, monkeypatch):
     """2 viscosities (vmapped members) x 2 viscous schemes (a static choice: two compiled groups):
-    each member's kinetic energy equals the same config run alone (vmapped and single compiled code
-    may differ in the last bit, hence 1e-12); the output opens with open_run."""
+    each group is compiled once for its two chunks and two members (counted at the vmapped chunk's
+    lowering); each member's kinetic energy equals the same config run alone (vmapped and single
+    compiled code may differ in the last bit, hence 1e-12); the output opens with open_run."""
+    from fluidbed_jax import ensemble
+
+    lowerings = []
+    chunk_of = ensemble.ensemble_chunk
+
+    class Counted:
+        def __init__(self, scene, n):
+            self.f = chunk_of(scene, n)
+
+        def lower(self, *args):
+            lowerings.append(1)
+            return self.f.lower(*args)
+
+        def __call__(self, *args):  # a call of the jitted function would compile it again
+            raise AssertionError("the vmapped chunk is called without its compiled form")
+
+    monkeypatch.setattr(ensemble, "ensemble_chunk", Counted)
     cfg = fb.load_config(TG)
     path = tmp_path / "tg.toml"
     path.write_text("\n".join(f"[{s}]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in kv.items()) for s, kv in TG.items()) + "\n")
@@ -37,6 +55,8 @@ def test_sweep_members_equal_separate_runs(tmp_path, capsys):
     assert code == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["compiled_groups"] == 2 and len(summary["members"]) == 4
+    assert len(lowerings) == 2  # once per group, not per chunk or member
+    monkeypatch.undo()
     with fb.open_run(out) as ds:
         assert ds["kinetic_energy"].dims == ("member", "time") and ds.sizes["member"] == 4
         nus, schemes = ds["fluid.viscosity"].values, ds["numerics.viscous"].values
