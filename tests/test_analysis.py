@@ -153,8 +153,14 @@ def test_analyze_a_bed_run(tiny_run):
     assert set(summary["ratio"]) == {f"{c}/{f}" for c in ("ergun_wen_yu", "beetstra", "tenneti", "tang") for f in ("exact", "gaussian")}
     r = summary["ratio"]["beetstra/exact"]
     hb = 1.2 * math.pi / 6 * 1e-9 * 9.81  # the hydrostatic buoyancy, which Eq. 1's total force leaves out
-    manual = float(ds["F_dem"].sel(closure="beetstra", filter="exact", xyz="z").mean() / (ds["F_dns"].sel(xyz="z").mean() - hb))
-    assert r["mean_ratio"] == pytest.approx(manual, rel=1e-12) and r["eq1_total"] == r["mean_ratio"]
+    # the DNS force as the run wrote it (the closure's force is checked against its formula above)
+    with fb.open_run(res["path"]) as run:
+        keep = np.isin(np.round(run["time"].values, 12), np.round(ds["time"].values, 12))
+        f_run = run["particle_force"].values[keep][..., 2]
+    assert keep.sum() == 2
+    np.testing.assert_allclose(ds["F_dns"].sel(xyz="z").values, f_run + hb, rtol=1e-6)  # a float32 run
+    manual = float(ds["F_dem"].sel(closure="beetstra", filter="exact", xyz="z").mean() / f_run.mean())
+    assert r["mean_ratio"] == pytest.approx(manual, rel=1e-6) and r["eq1_total"] == r["mean_ratio"]
     assert {"drag", "model_a", "mean_porosity", "equilibrium_prediction"} <= set(r)
     assert r["eq1_total_sem"] is None and r["drag_sem"] is None  # two snapshots: too few for an error
     figs = plot_analysis(ds, res["path"], d)
