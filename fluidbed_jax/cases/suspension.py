@@ -21,7 +21,8 @@ fluctuations grow over a few particle relaxation times ``rho_p d^2 / (18 mu F)``
   DNS suspension at this state would carry the paper's particles (the bed's own balance);
 * ``ratio_eq1``: Beetstra's total force by Eq. 1, ``3 pi mu d F_A(eps, Re) U_s / eps``, over the DNS
   total force ``<F_h,z>`` — the paper's metric for this homogeneous, moving state. In this setting the
-  drag ratio equals it and ``ratio_model_a = eps ratio_eq1 + phi``;
+  paper's other two ratios follow from it and are not reported apart: the drag ratio equals it, and
+  model A's is ``eps ratio_eq1 + phi``;
 * ``granular_temperature``: ``<|v_i - <v>|^2> / 3`` (m^2/s^2), also over ``U_s^2``;
 * ``re_slip``: ``rho d eps |u_g - <v>| / mu`` with the gas-phase mean ``u_g = (U_box - phi <v>)/eps``
   (the inner fluid moves with the spheres): ``Re`` by construction, reported as the check.
@@ -168,7 +169,6 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
          "u_dt_over_h": dt * (re * MU / (RHO_F * D)) / cfg.spacing[0], "viscous_number": MU / RHO_F * dt / cfg.spacing[0] ** 2,
          "precision": precision, "box_over_d": cfg.domain.size[0] / D, "compile_s": t_compile},
         {"F": F, "F_standard_error": se, "force_over_weight": f_total / weight, "ratio_eq1": ratio_eq1,
-         "ratio_drag": ratio_eq1, "ratio_model_a": eps * ratio_eq1 + phi,
          "granular_temperature": float(np.mean(temp)), "granular_temperature_over_us2": float(np.mean(temp)) / u_s**2,
          "re_slip": float(re_slip), "mean_particle_velocity_z": float(np.mean(vm))},
         refs,
