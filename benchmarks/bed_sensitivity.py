@@ -7,7 +7,7 @@ horizons averaged over an ensemble of starts, forward-mode AD against central di
         [--out benchmarks/results/bed_sensitivity_<run>.json]
 
 The starts are the run file's checkpoint (cast to float64) and the states ``--spacing`` steps apart
-after it (the bed decorrelates in ~15 ms, RESULTS "Differentiability"). From each start, the
+after it (the bed decorrelates in ~15 ms, docs/results/differentiability.md, "Differentiability"). From each start, the
 objective is the mean of a diagnostic over the next ``--steps`` steps (a window below the horizon
 where a single trajectory's derivative is still the derivative of the finite-size response); its
 derivative with respect to each key by one ``jax.jvp`` through one compiled function for all

@@ -649,7 +649,7 @@ def _check(cfg: Config) -> None:
         )
 
 
-# Measured boundaries of the stability map (benchmarks/stability.py, benchmarks/RESULTS.md "Stability
+# Measured boundaries of the stability map (benchmarks/stability.py, docs/results/stability.md "Stability
 # map") behind the warnings of :func:`advisories`: settings inside the refused limits above that run
 # but lose accuracy.
 ACCURATE_CFL = 0.5  # above: the time error of an advected vortex exceeds 2 % over two flow-throughs

@@ -129,7 +129,7 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
             # sphere: u^{n+1} was forced rigid about x^n and u^n about x^{n-1} = x^n - dt v^n, so the
             # change of the co-moving integral is the difference of the two (over one fixed volume it
             # would add the flux of the smeared interface's momentum, a thrust along v that made a
-            # settling sphere fast: benchmarks/RESULTS.md, ten Cate's settling sphere)
+            # settling sphere fast: docs/results/ib_accuracy.md, ten Cate's settling sphere)
             dm, dl = inner_momentum_change(inner, fluid.vel, state.fluid.vel, ps.pos, ps.vel, R, fp.dt)
             force = f_ib + fp.density * dm / fp.dt
             torque = t_ib + fp.density * dl / fp.dt

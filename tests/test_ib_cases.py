@@ -1,7 +1,7 @@
 """Settling sphere in a closed box: the IB drag against Schiller–Naumann, with the confinement
 bounded by the Stokes-flow wall factor (Haberman & Sayre 1958). Walls raise the drag, and less at
 finite Re than in Stokes flow, so the drag factor of the confined sphere lies between 1 and that
-factor (plus the few-per-cent IB excess at these d/h: benchmarks/RESULTS.md).
+factor (plus the few-per-cent IB excess at these d/h: docs/results/validation.md).
 
 (The periodic-box ``sphere`` case has no such bound at finite Re: the wake of the upstream image
 lowers the approach velocity — measured C_D = 0.88 x Schiller–Naumann at Re = 20 in a 4 d box, d/6 —
@@ -36,7 +36,7 @@ def test_ten_cate_settling_in_liquid_converges_toward_the_experiment():
     the calibrated retraction), against the measured peak speed (their Table 2): the free-sphere
     coupling stays stable below the ~1.2 of the explicit rigid-body form, E3 (Re 11.6) and E4 (Re 32)
     are within 3 % at d/8 (measured +1.0 % and +0.7 %), and E4 is closer at d/8 than at d/6 (+2.8 %;
-    benchmarks/RESULTS.md, ten Cate's settling sphere). With the inner momentum taken over a fixed
+    docs/results/ib_accuracy.md, ten Cate's settling sphere). With the inner momentum taken over a fixed
     volume E4 was +12.2 % and +7.8 %."""
     from fluidbed_jax.cases.settling import ten_cate
 

@@ -60,7 +60,7 @@ def test_inner_momentum_of_a_steadily_translating_sphere_follows_it():
     vanishes (measured 0.10 % of the drag here, 0.12 % in a 4 d cube, 0.007 % at d/6). Taken over one
     fixed volume instead, the same change holds the flux of the smeared interface's momentum, a thrust
     along the motion of 14 % of the drag here (15 % in a 4 d cube, 6 % at d/6), which made a settling
-    sphere 9 % too fast (ten Cate's E4 at d/6: benchmarks/RESULTS.md)."""
+    sphere 9 % too fast (ten Cate's E4 at d/6: docs/results/ib_accuracy.md)."""
     import dataclasses
 
     from fluidbed_jax.cases._arrays import layout_for, steady_periodic

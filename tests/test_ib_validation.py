@@ -24,7 +24,7 @@ def test_sc_array_matches_zick_homsy():
     """The default forcing (carried, one pass, the retraction calibrated on random arrays at
     Re = 33.3) on a state it was not calibrated on: Stokes flow through a simple cubic array,
     phi = 0.216, d/h = 8.2. The calibration holds the random arrays' drag to the converged value
-    within 3 % at d/6.5–10; the same bound holds here (measured -1.7 %, benchmarks/RESULTS.md)."""
+    within 3 % at d/6.5–10; the same bound holds here (measured -1.7 %, docs/results/ib_accuracy.md)."""
     out = sc_array(phi=0.216, d_over_dx=8)
     assert out["params"]["converged"] and out["params"]["scheme"] == "carried"
     assert abs(out["error"]["K_relative"]) < 0.03, out
@@ -33,7 +33,7 @@ def test_sc_array_matches_zick_homsy():
 def test_sc_array_matches_zick_homsy_direct():
     """Uhlmann's direct forcing with three passes, r_d = 0.3 h, at the viscous time-step limit
     (the Stokes cases' dt): phi = 0.216, d/h = 15.6; the O(h^2) error measured at this resolution
-    (benchmarks/RESULTS.md) is ~2 %; 3 % bounds it."""
+    (docs/results/ib_accuracy.md) is ~2 %; 3 % bounds it."""
     out = sc_array(phi=0.216, d_over_dx=16, scheme="direct", retraction=0.3, mdf=3)
     assert out["params"]["converged"]
     assert 0.0 < out["error"]["K_relative"] < 0.03, out  # from above, as in the convergence runs below
@@ -49,7 +49,7 @@ def test_sc_array_convergence_order(retraction, mdf, expected):
     """Observed order of the K error at phi = 0.064 over d/h ~ 6, 8, 12, 16 (log-log fit) within 0.4
     of the scheme's order: first for the plain interface (the sphere's effective radius is off by
     O(h)), second with the retracted markers and three forcing passes (Breugem 2012). Measured
-    (benchmarks/RESULTS.md section 4): 1.26 and 2.35."""
+    (docs/results/ib_accuracy.md section 4): 1.26 and 2.35."""
     band = (expected - 0.4, expected + 0.4)
     runs = [sc_array(phi=0.064, d_over_dx=n, scheme="direct", retraction=retraction, mdf=mdf) for n in (6, 8, 12, 16)]
     err = [r["error"]["K_relative"] for r in runs]
@@ -63,7 +63,7 @@ def test_sc_array_convergence_order(retraction, mdf, expected):
 def test_random_array_within_beetstra_accuracy():
     """phi = 0.4, Re = 35, d/h = 12, 3 forcing passes, two packings of 32 spheres: the seed-mean
     drag lies within the +-10 % accuracy Beetstra et al. (2007) state for their correlation. (Single
-    packings of 32 spheres scatter by about +-8 % about their mean: benchmarks/RESULTS.md.)"""
+    packings of 32 spheres scatter by about +-8 % about their mean: docs/results/ib_accuracy.md.)"""
     runs = [random_array(phi=0.4, re=35.0, d_over_dx=12, seed=s, spheres=32, mdf=3) for s in (0, 1)]
     F = np.mean([r["measured"]["F"] for r in runs])
     ref = runs[0]["reference"]["beetstra"]

@@ -2,7 +2,7 @@
 sides): mass conservation through every cross-section, and the drag against the standard drag curve.
 
 The accuracy study (length, width and resolution series extrapolated to the unbounded sphere) is
-``benchmarks/isolated_sphere.py`` (benchmarks/RESULTS.md, the isolated sphere); here a tiny box
+``benchmarks/isolated_sphere.py`` (docs/results/ib_accuracy.md, the isolated sphere); here a tiny box
 checks what must hold at any size."""
 
 import jax.numpy as jnp
@@ -53,7 +53,7 @@ def test_open_box_drag_is_the_isolated_spheres_plus_blockage(open_box):
 @pytest.mark.slow
 def test_isolated_sphere_at_the_beds_resolution_and_dt_meets_the_standard_drag_curve():
     """Re 20 at the beds' d/6.5 and U dt/h (0.0325), in an open box wide and long enough that the box
-    costs under 0.3 % (benchmarks/RESULTS.md: the lateral images +0.2 % at 12 d, the inflow face
+    costs under 0.3 % (docs/results/ib_accuracy.md: the lateral images +0.2 % at 12 d, the inflow face
     flat from 8 d upstream, the outflow face flat from 6 d downstream): C_D within 3 % of Clift, Grace
     & Weber (2.735), the target of the calibration (measured −1.8 %, the calibrated retraction's
     dilute error at d/6.5)."""

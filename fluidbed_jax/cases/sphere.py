@@ -16,7 +16,7 @@ Two boxes (``boundary``):
   an outflow face at x = ``length``, periodic sides ``box`` d apart. The wake leaves the box, so what
   is left are the inflow face's distance (an upstream disturbance decaying as ``(d/x)^2``), the outflow
   face's, and the lateral images (a blockage of order ``C_D (pi/8) (d/box)^2``): series in ``length``
-  and ``box`` extrapolate C_D to the unbounded sphere (benchmarks/RESULTS.md, the isolated sphere).
+  and ``box`` extrapolate C_D to the unbounded sphere (docs/results/ib_accuracy.md, the isolated sphere).
 
 The box is part of the result, not a tolerance.
 """

@@ -44,7 +44,7 @@ def _pad(x, signs, grid: Grid):
     in one copy of the array: a zero pad, then the six ghost planes written in place. The planes are
     built from ``x``'s boundary planes (small arrays), never read back from the padded array, so
     that XLA can update it in place. On XLA:CPU the per-axis concatenates of an edge pad were a
-    fifth of the float64 step on 96 x 36 x 272 (benchmarks/RESULTS.md).
+    fifth of the float64 step on 96 x 36 x 272 (docs/results/speed.md).
     """
     P = jax.lax.pad(x, jnp.zeros((), x.dtype), [(1, 1, 0)] * 3)
     for a in range(3):

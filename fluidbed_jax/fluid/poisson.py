@@ -15,8 +15,8 @@ persymmetric basis (the same condition at both ends) is applied as two half-size
 folded field (:class:`_Axis0Basis`). On all-periodic grids the same eigenvalues are applied by
 ``rfftn`` instead (``method="fft"``); for a long outflow axis z the DCT-IV is applied through a
 half-length complex FFT (``method="dct-fft"``, :class:`_NeumannDirichletFFT`). Which is faster was
-measured with ``benchmarks/fluid_step.py`` (RESULTS.md) and is what ``default_poisson_method`` picks;
-``jax.scipy.fft``'s DCT was slower than the dense matmuls on bounded boxes (RESULTS.md, "What did not help").
+measured with ``benchmarks/fluid_step.py`` (docs/results/speed.md) and is what ``default_poisson_method`` picks;
+``jax.scipy.fft``'s DCT was slower than the dense matmuls on bounded boxes (docs/results/speed.md, "What did not help").
 
 1-D operators (``h`` the spacing; rows scaled by ``1/h^2``):
 
@@ -114,7 +114,7 @@ class _Axis0Basis:
     gives ``E = Ce X_e``, ``O = Co X_o`` and ``x = [E + O, reversed(E - O)]``. The modes are then
     ordered (symmetric, antisymmetric), and :attr:`lam` in that order. The axis-0 transform pair
     alone, dense / split: x1.45 (128^3) and x1.32 (96 x 36 x 272) in float64, x1.39 and x1.32 in
-    float32; the whole Poisson solve x1.06 and x1.08 (RESULTS.md). The same split of the middle axis
+    float32; the whole Poisson solve x1.06 and x1.08 (docs/results/speed.md). The same split of the middle axis
     (whose transform needs transposes anyway) gave nothing in the whole step: not taken.
     """
 
@@ -277,7 +277,7 @@ def dct_fft_applicable(grid: Grid) -> str | None:
     return None
 
 
-# Smallest outflow-axis length at which "auto" takes the DCT-IV by FFT (benchmarks/RESULTS.md: the
+# Smallest outflow-axis length at which "auto" takes the DCT-IV by FFT (docs/results/speed.md: the
 # solve alone, dense / dct-fft, is x1.04 at 128 and x1.14 at 192 cells in float64, x0.92 and x1.02
 # in float32; x1.37 / x1.09 at 272 and x1.58 / x1.56 at 420).
 DCT_FFT_MIN_CELLS = 192

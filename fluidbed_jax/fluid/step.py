@@ -161,7 +161,7 @@ def make_fluid_stages(grid: Grid, dtype, *, viscous: str = "explicit", poisson: 
                 continue
             # Outflow faces copy the face below; that plane is computed from its own slices and
             # written in place, so that the full predictor is one pass with the pressure gradient
-            # fused in (same values; x1.02-1.04 on the float64 paper grid, benchmarks/RESULTS.md).
+            # fused in (same values; x1.02-1.04 on the float64 paper grid, docs/results/speed.md).
             u = ops.apply_velocity_bc(state.vel[c] + dt * rhs, c, grid, u_in, outflow=False)
             for face, src in ops.outflow_faces(grid, c):
                 u0, h1, h0 = (ops.take(x, c, src, src + 1) for x in (state.vel[c], H[c], state.tendency[c]))

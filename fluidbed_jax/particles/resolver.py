@@ -48,7 +48,7 @@ from .state import OVERFLOW_BITS, ParticleParams, ParticleScene, ParticleState
 
 # Successive sizes of the substep loop's buckets shrink by this factor, so a step's loop runs over at
 # most twice its contacts (ratio 4 left a fluidized bed with just over a quarter of its slots filled
-# on the full list: benchmarks/RESULTS.md, "Bed-step speed").
+# on the full list: docs/results/speed.md, "Bed-step speed").
 BUCKET_RATIO = 2.0
 # Buckets below this many slots (pairs and wall candidates together) are not compiled: there the loop's
 # cost is its fixed per-substep work, and each bucket is one more compiled copy of the loop.
