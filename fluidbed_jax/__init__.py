@@ -1,6 +1,6 @@
 """fluidbed_jax: differentiable, jit-compiled particle-resolved DNS of gas-fluidized beds in JAX."""
 
-__version__ = "0.1.0"
+from ._version import __version__ as __version__
 
 from .api import Config as Config
 from .api import ConfigError as ConfigError

@@ -28,6 +28,7 @@ import h5netcdf
 import numpy as np
 import xarray as xr
 
+from ._version import __version__
 from .grid import AXES, Grid
 
 
@@ -76,8 +77,6 @@ class RunFileError(ValueError):
 
 
 def _version():
-    from . import __version__
-
     return __version__
 
 

@@ -182,3 +182,16 @@ def test_spreading_is_the_adjoint_of_interpolation(kernel):
         lhs = float(jnp.sum(interpolate(u, st[c], g) * F))
         rhs = float(jnp.sum(u * spread(F, st[c], g, g.component_shape(c))))
         assert lhs == pytest.approx(rhs, rel=1e-12, abs=1e-12)
+
+
+def test_roma3_centred_window_is_the_kernel():
+    """The host loops' one-square-root form of roma3's window (kernels.ROMA3_CENTRED) against the
+    kernel's pieces at offsets r in [-1/2, 1/2]: equal to round-off."""
+    from fluidbed_jax.ib.kernels import ROMA3_CENTRED, roma3
+
+    r = np.linspace(-0.5, 0.5, 101)
+    root, weights = ROMA3_CENTRED
+    q = eval(root, {"sqrt": np.sqrt}, {"r": r})
+    got = np.stack([eval(w, {}, {"r": r, "q": q}) for w in weights])
+    want = np.stack([np.asarray(roma3(jnp.asarray(r + s))) for s in (1.0, 0.0, -1.0)])
+    np.testing.assert_allclose(got, want, atol=1e-15)

@@ -10,8 +10,13 @@ velocity fluctuations (granular temperature) of a fluidized bed while its mean s
 (1.2 kg/m^3, 1.8e-5 Pa s), d = 1 mm, rho_p = 1000 kg/m^3, g = 9.81 m/s^2; ``phi = 0.437`` and
 ``Re = 33.3`` are its bed-average state (porosity 0.563, U0 = 0.5 m/s).
 
-Measured, as time means over the second half of the run (the first half is the start-up: the
-fluctuations grow over a few particle relaxation times ``rho_p d^2 / (18 mu F)``, ~0.03 s here):
+Measured, as time means over the second half of the run. The first half is the start-up: the
+held flow settles and the fluctuations grow over the particle relaxation time
+``rho_p d^2 / (18 mu F)``, 0.12 s at the default state and 0.3 s at phi = 0.3, Re = 20. In a box of a
+few tens of spheres the mean drag swings by +-15 % over ~0.1 s after the start, so a window shorter
+than that depends on the trajectory (round-off alone moved a 0.1-0.2 s mean at phi = 0.3 by 10 %, a
+0.2-0.4 s one by 2 %); ``F_standard_error``, from batch means, does not see swings longer than the
+window:
 
 * ``F``: the DNS drag in convention A, ``eps <F_h,z> / (3 pi mu d U_s)``. In the time mean of a
   statistically steady periodic suspension the held mean flow's uniform forcing (the mean pressure
@@ -96,7 +101,7 @@ def _series_chunk(scene, n):
 
 def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, dt=0.0, kernel="roma3", scheme="carried",
                retraction=-1.0, mdf=1, precision="float32", u_dt_over_h=0.0):
-    import fluidbed_jax as fb
+    from ..api import initial_state, load_config, params_from_config, scene_from_config
     from ..closures import beetstra, tang, tenneti
 
     if not 0.0 < phi <= 0.5:
@@ -127,10 +132,10 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
         path = Path(tmp) / "positions.npy"
         np.save(path, x)
         cfg_dict["particles"]["positions_file"] = str(path)
-        cfg = fb.load_config(cfg_dict)
-        scene = fb.scene_from_config(cfg, positions=x)
-        state = fb.initial_state(cfg, scene, positions=x)
-        params = fb.params_from_config(cfg, scene)
+        cfg = load_config(cfg_dict)
+        scene = scene_from_config(cfg, positions=x)
+        state = initial_state(cfg, scene, positions=x)
+        params = params_from_config(cfg, scene)
     run = _series_chunk(scene, chunk)
     t0 = _now()
     compiled = run.lower(state, params).compile()

@@ -34,6 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .kernels import KERNELS, PIECES, ROMA3_CENTRED
+
 try:  # numba is optional (the [host] extra); without it the config refuses ib.transfer = "host"
     import numba
 
@@ -49,28 +51,12 @@ def available() -> bool:
 
 
 def _phi_source(kernel: str) -> tuple[int, str]:
-    """Width and the source of ``phi(r)`` (r in grid spacings) of a kernel, as in :mod:`.kernels`."""
-    if kernel == "roma3":
-        return 3, """
-def phi(r):
-    a = abs(r)
-    if a <= 0.5:
-        return (1.0 + math.sqrt(max(1.0 - 3.0 * a * a, 0.0))) / 3.0
-    if a <= 1.5:
-        return (5.0 - 3.0 * a - math.sqrt(max(1.0 - 3.0 * (1.0 - a) ** 2, 0.0))) / 6.0
-    return 0.0
-"""
-    if kernel == "peskin4":
-        return 4, """
-def phi(r):
-    a = abs(r)
-    if a <= 1.0:
-        return (3.0 - 2.0 * a + math.sqrt(max(1.0 + 4.0 * a - 4.0 * a * a, 0.0))) / 8.0
-    if a <= 2.0:
-        return (5.0 - 2.0 * a - math.sqrt(max(-7.0 + 12.0 * a - 4.0 * a * a, 0.0))) / 8.0
-    return 0.0
-"""
-    raise ValueError(f"kernel {kernel!r}; the host transfers know roma3 and peskin4")
+    """Width and the source of ``phi(r)`` (r in grid spacings) of a kernel, from its pieces in
+    :data:`fluidbed_jax.ib.kernels.PIECES` (``sqrt`` clamps its argument at 0, as ``safe_sqrt``)."""
+    if kernel not in PIECES:
+        raise ValueError(f"kernel {kernel!r}; the host transfers know {', '.join(PIECES)}")
+    body = "".join(f"    if a <= {bound!r}:\n        return {expr}\n" for bound, expr in PIECES[kernel])
+    return KERNELS[kernel][1], "\ndef phi(r):\n    a = abs(r)\n" + body + "    return 0.0\n"
 
 
 def _loops_source(W: int, roma3: bool) -> str:
@@ -86,11 +72,12 @@ def _loops_source(W: int, roma3: bool) -> str:
     ws = ", ".join(f"v{j}" for j in J)
     if roma3:
         # unclipped window: the three roma3 weights from one square root
-        weights = """
+        root, centred = ROMA3_CENTRED
+        weights = f"""
     r = s - first - 1.0
     if -0.5 <= r <= 0.5:
-        q = math.sqrt(max(1.0 - 3.0 * r * r, 0.0))
-        w0, w1, w2 = (2.0 - 3.0 * r - q) / 6.0, (1.0 + q) / 3.0, (2.0 + 3.0 * r - q) / 6.0
+        q = {root}
+        w0, w1, w2 = {", ".join(centred)}
     else:
         w0, w1, w2 = phi(s - first), phi(s - first - 1), phi(s - first - 2)"""
     else:
@@ -213,9 +200,13 @@ from numba import prange
 # contraction and reassociation allowed; no no-NaN / no-infinity flags, so a NaN in the field still
 # reaches the marker values and the run's guards. CACHE is set by the importer.
 _JIT = dict(fastmath={"contract", "reassoc", "nsz", "arcp", "afn"}, nogil=True, cache=CACHE)
+
+
+def sqrt(x):  # the kernels' square root, clamped at 0 as safemath.safe_sqrt
+    return math.sqrt(max(x, 0.0))
 """
 
-_DECORATORS = {"phi": "@numba.njit(inline='always', **_JIT)", "support": "@numba.njit(inline='always', **_JIT)",
+_DECORATORS = {"sqrt": "@numba.njit(inline='always', **_JIT)", "phi": "@numba.njit(inline='always', **_JIT)", "support": "@numba.njit(inline='always', **_JIT)",
                "spread_list": "@numba.njit(**_JIT)", "interp": "@numba.njit(parallel=True, **_JIT)",
                "spread": "@numba.njit(parallel=True, **_JIT)"}
 
@@ -302,17 +293,19 @@ def _axis_params(grid):
 
 
 @functools.lru_cache(maxsize=None)
-def transfers(grid, kernel: str, pshapes: tuple):
+def transfers(grid, kernel: str, pshapes: tuple, tangents):
     """``(interpolate, spread)`` of the three velocity components on padded fields of ``pshapes``.
 
     ``interpolate(pu, pv, pw, X) -> (M, 3)`` and ``spread(values (M, 3), X) -> (pu, pv, pw)``, both
-    traceable, with :func:`jax.custom_jvp` rules through the XLA transfers (module docstring).
+    traceable, with :func:`jax.custom_jvp` rules through ``tangents``: the pair of XLA transfers
+    ``interp(grid, kernel, pu, pv, pw, X)`` and ``spread(grid, kernel, pshapes, values, X)`` of
+    :mod:`fluidbed_jax.ib.transfer` (module docstring), which the caller passes in.
     """
-    from .transfer import SCATTER_DIMS, _outer, _weighted_windows, component_stencil
-
     interp_loop, spread_loop = _kernels(kernel)
     params = _axis_params(grid)
     slab = 2 * _phi_source(kernel)[0]  # cells per slab of the spread: windows of slabs k and k + 2 are apart
+    xla_interp = functools.partial(tangents[0], grid, kernel)
+    xla_spread = functools.partial(tangents[1], grid, kernel, pshapes)
 
     def host_interp(pu, pv, pw, X):
         X = np.asarray(X)
@@ -326,21 +319,6 @@ def transfers(grid, kernel: str, pshapes: tuple):
         numba.set_num_threads(threads())
         spread_loop(np.asarray(values), np.asarray(X), *params, slab, *outs)
         return tuple(outs)
-
-    def xla_interp(pu, pv, pw, X):
-        out = []
-        for c, padded in enumerate((pu, pv, pw)):
-            st = component_stencil(X, grid, kernel, c)
-            out.append(_weighted_windows(padded, st.corner, st.interp_weight, st.width))
-        return jnp.stack(out, axis=-1)
-
-    def xla_spread(values, X):
-        out = []
-        for c, pshape in enumerate(pshapes):
-            st = component_stencil(X, grid, kernel, c)
-            upd = _outer(st.spread_weight) * values[:, c, None, None, None]
-            out.append(jax.lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, SCATTER_DIMS))
-        return tuple(out)
 
     @jax.custom_jvp
     def interpolate(pu, pv, pw, X):

@@ -38,6 +38,7 @@ from jax.sharding import PartitionSpec
 from .._fusion import materialised
 from ..grid import Grid, boundary
 from ..layout import MESH_AXIS, active
+from . import host
 from .kernels import kernel as _kernel
 
 
@@ -81,8 +82,6 @@ TRANSFERS = ("xla", "host")
 def resolve_transfer(transfer: str) -> str:
     """The transfer a step uses: ``"host"`` (the compiled loops of :mod:`fluidbed_jax.ib.host`) only
     where asked for, on a CPU backend and outside a device split; ``"xla"`` otherwise."""
-    from . import host
-
     if transfer not in TRANSFERS:
         raise ValueError(f"IB transfer {transfer!r}; allowed: {', '.join(TRANSFERS)}")
     if transfer == "host" and not host.HAVE_NUMBA:
@@ -273,25 +272,46 @@ def _padded_shapes(grid: Grid, W: int):
                  for c in range(3))
 
 
+def _xla_interp_padded(grid: Grid, kernel: str, pu, pv, pw, X):
+    """The three components at markers ``X`` from padded fields, through XLA: the tangent of the
+    host interpolation (:func:`fluidbed_jax.ib.host.transfers`)."""
+    out = []
+    for c, padded in enumerate((pu, pv, pw)):
+        st = component_stencil(X, grid, kernel, c)
+        out.append(_weighted_windows(padded, st.corner, st.interp_weight, st.width))
+    return jnp.stack(out, axis=-1)
+
+
+def _xla_spread_padded(grid: Grid, kernel: str, pshapes, values, X):
+    """``values`` ``(M, 3)`` spread onto padded fields of ``pshapes`` through XLA: the tangent of the
+    host spreading."""
+    out = []
+    for c, pshape in enumerate(pshapes):
+        st = component_stencil(X, grid, kernel, c)
+        upd = _outer(st.spread_weight) * values[:, c, None, None, None]
+        out.append(lax.scatter_add(jnp.zeros(pshape, values.dtype), st.corner, upd, SCATTER_DIMS))
+    return tuple(out)
+
+
+def _host_transfers(grid: Grid, st: MarkerSupport):
+    return host.transfers(grid, st.kernel, _padded_shapes(grid, st.width), (_xla_interp_padded, _xla_spread_padded))
+
+
 def interpolate_all(vel, stencils, grid: Grid):
     """The three components ``vel`` at the markers: ``(M, 3)``. With :class:`MarkerSupport` s, one host
     loop over the markers reads all three (:mod:`fluidbed_jax.ib.host`)."""
     if isinstance(stencils[0], MarkerSupport):
-        from . import host
-
         st = stencils[0]
         padded = [_pad(vel[c], grid, st.width, c) for c in range(3)]
-        return host.transfers(grid, st.kernel, _padded_shapes(grid, st.width))[0](*padded, st.X)
+        return _host_transfers(grid, st)[0](*padded, st.X)
     return jnp.stack([interpolate(vel[c], stencils[c], grid) for c in range(3)], axis=-1)
 
 
 def spread_all(values, stencils, grid: Grid):
     """``values`` ``(M, 3)`` spread onto the three components (see :func:`spread`): a tuple of fields."""
     if isinstance(stencils[0], MarkerSupport):
-        from . import host
-
         st = stencils[0]
-        out = host.transfers(grid, st.kernel, _padded_shapes(grid, st.width))[1](values, st.X)
+        out = _host_transfers(grid, st)[1](values, st.X)
         return tuple(_unpad(out[c], grid, st.width, grid.component_shape(c), c) for c in range(3))
     return tuple(spread(values[:, c], stencils[c], grid, grid.component_shape(c)) for c in range(3))
 
