@@ -84,35 +84,11 @@ def steady_periodic(
     grid = Grid(tuple(cells), tuple(box), (x_bc, (PERIODIC, PERIODIC), (PERIODIC, PERIODIC)))
     h = grid.spacing[0]
     dt_dtype = jnp.dtype(dtype)
-    n = len(positions)
-    scene = IBScene(n_spheres=n, layout=layout_for(radius, h, retraction, markers), kernel=kernel, iterations=iterations,
-                    scheme=scheme)
+    scene = IBScene(n_spheres=len(positions), layout=layout_for(radius, h, retraction, markers), kernel=kernel,
+                    iterations=iterations, scheme=scheme)
     nu = viscosity / density
-    # velocity scale: pore velocity up to a few times U (the fluid squeezes past the spheres)
-    umax = 3.0 * abs(velocity)
-    if viscous not in ("explicit", "crank-nicolson"):
-        raise ValueError(f"--viscous {viscous!r}: must be explicit or crank-nicolson")
-    if u_dt_over_h is None:
-        dt = cfl * h / max(umax, 1e-300)
-        if viscous == "explicit":
-            dt = min(dt, viscous_number * h * h / (3.0 * nu))
-        else:
-            dt = min(dt, 10.0 * h * h / nu)
-    else:
-        if not 0.0 < u_dt_over_h <= 0.3:
-            raise ValueError(f"--u-dt-over-h {u_dt_over_h}: must be in (0, 0.3] (CFL = 3 U dt/h up to 0.9)")
-        dt = u_dt_over_h * h / abs(velocity)
-        limit = viscous_number / 3.0
-        if viscous == "explicit" and nu * dt / h**2 > limit * (1 + 1e-9):
-            x_max = limit * h * abs(velocity) / nu
-            raise ValueError(f"--u-dt-over-h {u_dt_over_h}: the explicit viscous step needs nu dt / h^2 <= {limit:.4g} "
-                             f"(here {nu * dt / h**2:.4g}), i.e. U dt/h <= {x_max:.4g}; lower it or use --viscous crank-nicolson")
-    fluid = zero_state(grid, dt_dtype)
-    vel = (jnp.full(grid.component_shape(0), velocity, dt_dtype),) + fluid.vel[1:]
-    fluid = type(fluid)(vel=vel, p=fluid.p, tendency=fluid.tendency, time=fluid.time, step=fluid.step)
-    pos = jnp.asarray(np.asarray(positions), dt_dtype)
-    z = jnp.zeros_like(pos)
-    state = init_ib_state(fluid, Spheres(pos=pos, vel=z, omega=z), scene, grid, jnp.asarray(radius, dt_dtype))
+    dt = _time_step(h, velocity, nu, cfl, u_dt_over_h, viscous, viscous_number)
+    state = _start(grid, scene, positions, radius, velocity, dt_dtype)
     fp = FluidParams(
         density=jnp.asarray(density, dt_dtype),
         viscosity=jnp.asarray(viscosity, dt_dtype),
@@ -122,32 +98,13 @@ def steady_periodic(
         mean_velocity=jnp.asarray([velocity, 0.0, 0.0], dt_dtype),
     )
     params = IBParams(fluid=fp, radius=jnp.asarray(radius, dt_dtype))
-    if chunk is None:
-        # about a tenth of the slowest transient: the viscous relaxation (L^2 / (4 pi^2 nu)) of a
-        # periodic box, a flow-through time of an open one
-        t_relax = box[0] / abs(velocity) if inflow else max(box) ** 2 / (4 * math.pi**2 * nu)
-        chunk = int(min(2000, max(20, 0.1 * t_relax / dt)))
+    chunk = _default_chunk(box, velocity, nu, dt, inflow) if chunk is None else chunk
     fn = _chunk(grid, dt_dtype.name, scene, viscous, chunk, () if (body_force or inflow) else (0,))
     t0 = time.perf_counter()
     compiled = fn.lower(state, params).compile()
     t_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
-    prev = None
-    history = []
-    steps = 0
-    while steps < max_steps:
-        state, fx = compiled(state, params)
-        steps += chunk
-        f = float(fx[-1])
-        fmean = float(jnp.mean(fx))
-        history.append(f)
-        if not math.isfinite(f):
-            raise RuntimeError(f"non-finite sphere force after step {steps}")
-        u = float(jnp.mean(state.fluid.vel[0]))  # moves only under a body-force drive
-        if (prev is not None and abs(f - prev[0]) <= tol * abs(f) and abs(fmean - f) <= tol * abs(f) * 10
-                and abs(u - prev[1]) <= tol * abs(u)):
-            break
-        prev = (f, u)
+    state, steps, history = _to_steady(compiled, state, params, chunk, tol, max_steps)
     wall = time.perf_counter() - t0
     return {
         "force": np.asarray(state.force[:, 0]),
@@ -172,6 +129,68 @@ def steady_periodic(
         "viscous": viscous,
         "chunk": chunk,
     }
+
+
+def _default_chunk(box, velocity, nu, dt, inflow):
+    """Steps per chunk: about a tenth of the slowest transient, the viscous relaxation
+    (L^2 / (4 pi^2 nu)) of a periodic box, a flow-through time of an open one."""
+    t_relax = box[0] / abs(velocity) if inflow else max(box) ** 2 / (4 * math.pi**2 * nu)
+    return int(min(2000, max(20, 0.1 * t_relax / dt)))
+
+
+def _time_step(h, velocity, nu, cfl, u_dt_over_h, viscous, viscous_number):
+    """The fixed-sphere runs' dt: from ``u_dt_over_h`` where given (refused where the explicit viscous
+    step would be unstable), else the CFL number ``cfl`` on a pore velocity of 3 U and the viscous limit."""
+    if viscous not in ("explicit", "crank-nicolson"):
+        raise ValueError(f"--viscous {viscous!r}: must be explicit or crank-nicolson")
+    if u_dt_over_h is None:
+        # velocity scale: pore velocity up to a few times U (the fluid squeezes past the spheres)
+        dt = cfl * h / max(3.0 * abs(velocity), 1e-300)
+        if viscous == "explicit":
+            return min(dt, viscous_number * h * h / (3.0 * nu))
+        return min(dt, 10.0 * h * h / nu)
+    if not 0.0 < u_dt_over_h <= 0.3:
+        raise ValueError(f"--u-dt-over-h {u_dt_over_h}: must be in (0, 0.3] (CFL = 3 U dt/h up to 0.9)")
+    dt = u_dt_over_h * h / abs(velocity)
+    limit = viscous_number / 3.0
+    if viscous == "explicit" and nu * dt / h**2 > limit * (1 + 1e-9):
+        x_max = limit * h * abs(velocity) / nu
+        raise ValueError(f"--u-dt-over-h {u_dt_over_h}: the explicit viscous step needs nu dt / h^2 <= {limit:.4g} "
+                         f"(here {nu * dt / h**2:.4g}), i.e. U dt/h <= {x_max:.4g}; lower it or use --viscous crank-nicolson")
+    return dt
+
+
+def _start(grid, scene, positions, radius, velocity, dtype):
+    """Fixed spheres at ``positions`` in a gas moving at ``velocity`` along x everywhere."""
+    fluid = zero_state(grid, dtype)
+    vel = (jnp.full(grid.component_shape(0), velocity, dtype),) + fluid.vel[1:]
+    fluid = type(fluid)(vel=vel, p=fluid.p, tendency=fluid.tendency, time=fluid.time, step=fluid.step)
+    pos = jnp.asarray(np.asarray(positions), dtype)
+    z = jnp.zeros_like(pos)
+    return init_ib_state(fluid, Spheres(pos=pos, vel=z, omega=z), scene, grid, jnp.asarray(radius, dtype))
+
+
+def _to_steady(compiled, state, params, chunk, tol, max_steps):
+    """Chunks of ``compiled`` until the force (and, under a body force, the box-mean velocity) changes
+    by at most ``tol`` between chunks and within the last one, or ``max_steps``:
+    ``(state, steps, last force of each chunk)``."""
+    prev = None
+    history = []
+    steps = 0
+    while steps < max_steps:
+        state, fx = compiled(state, params)
+        steps += chunk
+        f = float(fx[-1])
+        fmean = float(jnp.mean(fx))
+        history.append(f)
+        if not math.isfinite(f):
+            raise RuntimeError(f"non-finite sphere force after step {steps}")
+        u = float(jnp.mean(state.fluid.vel[0]))  # moves only under a body-force drive
+        if (prev is not None and abs(f - prev[0]) <= tol * abs(f) and abs(fmean - f) <= tol * abs(f) * 10
+                and abs(u - prev[1]) <= tol * abs(u)):
+            break
+        prev = (f, u)
+    return state, steps, history
 
 
 @functools.lru_cache(maxsize=8)
