@@ -38,11 +38,27 @@ class RunSection:
     devices: int = 1
     shard_axis: Literal["x", "y"] = "x"
 
+    def check(self) -> None:
+        for key in ("steps", "dt", "chunk"):
+            _positive(f"run.{key}", getattr(self, key))
+        if self.devices < 1:
+            raise ConfigError(f"run.devices = {self.devices}: must be >= 1")
+        if self.snapshot_every < 0:
+            raise ConfigError(f"run.snapshot_every = {self.snapshot_every}: must be >= 0 (0 = no field snapshots)")
+        if self.output and not self.output.endswith((".h5", ".nc")):
+            raise ConfigError(f"run.output = {self.output!r}: must end with .h5 or .nc")
+
 
 @dataclasses.dataclass(frozen=True)
 class DomainSection:
     size: tuple[float, float, float] = (1.0, 1.0, 1.0)
     cells: tuple[int, int, int] = (16, 16, 16)
+
+    def check(self) -> None:
+        _positive("domain.size", self.size)
+        _positive("domain.cells", self.cells)
+        if min(self.cells) < 2:
+            raise ConfigError(f"domain.cells = {list(self.cells)}: need at least 2 cells along every axis")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +72,30 @@ class BoundarySection:
     inflow_velocity: float = 0.0
     inflow_ramp_time: float = 0.0
 
+    @property
+    def kinds(self) -> tuple:
+        """The six faces' kinds, x_lo first."""
+        return tuple(getattr(self, face) for face in FACE_NAMES)
+
+    def check(self) -> None:
+        for face, kind in zip(FACE_NAMES, self.kinds):
+            if kind not in BC_KINDS:
+                raise ConfigError(f"boundary.{face} = {kind!r}: must be one of {', '.join(BC_KINDS)}")
+        for axis, lo, hi in zip("xyz", self.kinds[::2], self.kinds[1::2]):
+            if (lo == PERIODIC) != (hi == PERIODIC):
+                raise ConfigError(
+                    f"boundary.{axis}_lo = {lo!r}, boundary.{axis}_hi = {hi!r}: periodic must be set on both faces of an axis or on neither"
+                )
+        kinds = self.kinds
+        if INFLOW in kinds and OUTFLOW not in kinds:
+            raise ConfigError("boundary: an 'inflow' face needs an 'outflow' face (mass entering the box must leave it)")
+        if INFLOW in kinds and self.inflow_velocity <= 0:
+            raise ConfigError(f"boundary.inflow_velocity = {self.inflow_velocity}: must be > 0 with an 'inflow' face")
+        if self.inflow_ramp_time < 0:
+            raise ConfigError(f"boundary.inflow_ramp_time = {self.inflow_ramp_time}: must be >= 0 s (0 = impulsive start)")
+        if INFLOW not in kinds and self.inflow_velocity != 0:
+            raise ConfigError(f"boundary.inflow_velocity = {self.inflow_velocity}: set but no face is 'inflow'")
+
 
 @dataclasses.dataclass(frozen=True)
 class FluidSection:
@@ -65,6 +105,12 @@ class FluidSection:
     body_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
     hold_mean_velocity: bool = False
     mean_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def check(self) -> None:
+        _positive("fluid.density", self.density)
+        _positive("fluid.viscosity", self.viscosity)
+        if not self.hold_mean_velocity and any(v != 0.0 for v in self.mean_velocity):
+            raise ConfigError(f"fluid.mean_velocity = {list(self.mean_velocity)}: set but fluid.hold_mean_velocity is false")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,6 +146,44 @@ class ParticlesSection:
     wall_friction: float = -1.0
     wall_tangential_restitution: float = -2.0
 
+    def check(self) -> None:
+        """The section's own values (no spheres, count = 0: nothing else is read)."""
+        if self.count < 0:
+            raise ConfigError(f"particles.count = {self.count}: must be >= 0 (0 = no spheres)")
+        if self.count == 0:
+            return
+        for key in ("diameter", "density", "lattice_spacing"):
+            _positive(f"particles.{key}", getattr(self, key))
+        if not 1.0 <= self.expand <= 4.0:
+            raise ConfigError(f"particles.expand = {self.expand}: must be in [1, 4] (1 = the initial bed as placed)")
+        self._check_contact_values()
+        if self.init == "file" and not self.positions_file:
+            raise ConfigError("particles.init = 'file': set particles.positions_file (.npy, or text with 3 columns)")
+        if self.init == "file" and not Path(self.positions_file).is_file():
+            raise ConfigError(f"particles.positions_file = {self.positions_file!r}: not found (a relative path, like "
+                              f"run.output, is taken from the working directory, here {Path.cwd()})")
+        if self.sieve_gap and not self.top_sieve:
+            raise ConfigError(f"particles.sieve_gap = {self.sieve_gap:g}: needs particles.top_sieve = true")
+
+    def _check_contact_values(self) -> None:
+        if not 0.0 < self.packing_restitution <= 1.0:
+            raise ConfigError(f"particles.packing_restitution = {self.packing_restitution}: must be in (0, 1]")
+        if self.packing_friction < 0:
+            raise ConfigError(f"particles.packing_friction = {self.packing_friction}: must be >= 0")
+        if not 0.0 < self.restitution <= 1.0:
+            raise ConfigError(f"particles.restitution = {self.restitution}: must be in (0, 1]")
+        if self.friction < 0:
+            raise ConfigError(f"particles.friction = {self.friction}: must be >= 0")
+        if not -1.0 <= self.tangential_restitution <= 1.0:
+            raise ConfigError(f"particles.tangential_restitution = {self.tangential_restitution}: must be in [-1, 1]")
+        if self.wall_restitution != -1.0 and not 0.0 < self.wall_restitution <= 1.0:
+            raise ConfigError(f"particles.wall_restitution = {self.wall_restitution}: must be in (0, 1] (or -1: as particles)")
+        if self.wall_friction != -1.0 and self.wall_friction < 0:
+            raise ConfigError(f"particles.wall_friction = {self.wall_friction}: must be >= 0 (or -1: as particles)")
+        if self.wall_tangential_restitution != -2.0 and not -1.0 <= self.wall_tangential_restitution <= 1.0:
+            raise ConfigError(f"particles.wall_tangential_restitution = {self.wall_tangential_restitution}: must be in [-1, 1] "
+                              "(or -2: as particles)")
+
 
 @dataclasses.dataclass(frozen=True)
 class IBSection:
@@ -114,12 +198,32 @@ class IBSection:
     # how markers and grid exchange values: XLA's gather/scatter, or compiled host loops on a CPU
     transfer: Literal["xla", "host"] = "xla"
 
+    def check(self) -> None:
+        if not 0.0 <= self.retraction <= 1.0:
+            raise ConfigError(f"ib.retraction = {self.retraction}: must be in [0, 1] grid spacings")
+        if not 1 <= self.iterations <= 20:
+            raise ConfigError(f"ib.iterations = {self.iterations}: must be in [1, 20]")
+        if self.markers < 0:
+            raise ConfigError(f"ib.markers = {self.markers}: must be >= 0 (0 = automatic)")
+        if self.transfer == "host":
+            import importlib.util
+
+            if importlib.util.find_spec("numba") is None:
+                raise ConfigError("ib.transfer = 'host': needs numba, which is not installed (pip install 'fluidbed_jax[host]'); "
+                                  "allowed without it: 'xla'")
+
 
 @dataclasses.dataclass(frozen=True)
 class CollisionsSection:
     substeps: int = 10
     contact_substeps: int = 10
     search: Literal["auto", "cells", "all", "none"] = "auto"
+
+    def check(self) -> None:
+        if self.substeps < 1:
+            raise ConfigError(f"collisions.substeps = {self.substeps}: must be >= 1")
+        if self.contact_substeps < 4:
+            raise ConfigError(f"collisions.contact_substeps = {self.contact_substeps}: must be >= 4")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,6 +244,13 @@ class NumericsSection:
     poisson: Literal["auto", "dense", "fft", "dct-fft"] = "auto"
     max_cfl: float = 0.5
     velocity_scale: float = 0.0
+
+    def check(self) -> None:
+        _positive("numerics.max_cfl", self.max_cfl)
+        if self.max_cfl > CFL_CEILING:
+            raise ConfigError(f"numerics.max_cfl = {self.max_cfl}: must be <= {CFL_CEILING}")
+        if self.velocity_scale < 0:
+            raise ConfigError(f"numerics.velocity_scale = {self.velocity_scale}: must be >= 0 (0 = estimate)")
 
 
 _SECTIONS = {
@@ -394,14 +505,10 @@ def default_retraction(cfg: Config) -> float:
 
 
 def _check_particles(cfg: Config) -> None:
-    pt, ib, col = cfg.particles, cfg.ib, cfg.collisions
-    if pt.count < 0:
-        raise ConfigError(f"particles.count = {pt.count}: must be >= 0 (0 = no spheres)")
+    """The spheres against the box, the grid and the gas (the section's own values: ParticlesSection.check)."""
+    pt = cfg.particles
     if pt.count == 0:
         return
-    for key, val in (("particles.diameter", pt.diameter), ("particles.density", pt.density),
-                     ("particles.lattice_spacing", pt.lattice_spacing)):
-        _positive(key, val)
     if pt.diameter >= min(cfg.domain.size):
         raise ConfigError(f"particles.diameter = {pt.diameter:g} m: must be smaller than the box's shortest side "
                           f"({min(cfg.domain.size):g} m, domain.size)")
@@ -419,47 +526,19 @@ def _check_particles(cfg: Config) -> None:
                 f"particles.density = {pt.density:g}: free spheres need rho_p / rho_f >= {MIN_FREE_DENSITY_RATIO} "
                 f"(got {pt.density / cfg.fluid.density:.3g}; the lowest density ratio measured stable)"
             )
-    if not 1.0 <= pt.expand <= 4.0:
-        raise ConfigError(f"particles.expand = {pt.expand}: must be in [1, 4] (1 = the initial bed as placed)")
-    if not 0.0 <= ib.retraction <= 1.0:
-        raise ConfigError(f"ib.retraction = {ib.retraction}: must be in [0, 1] grid spacings")
-    if not 1 <= ib.iterations <= 20:
-        raise ConfigError(f"ib.iterations = {ib.iterations}: must be in [1, 20]")
-    if ib.markers < 0:
-        raise ConfigError(f"ib.markers = {ib.markers}: must be >= 0 (0 = automatic)")
     if pt.hold_mean_velocity and not (pt.motion == "free" and cfg.fluid.enabled and all(k == "periodic" for f in cfg.bc for k in f)):
         raise ConfigError("particles.hold_mean_velocity = true: needs free spheres in fluid in a box periodic on every axis")
-    if not 0.0 < pt.packing_restitution <= 1.0:
-        raise ConfigError(f"particles.packing_restitution = {pt.packing_restitution}: must be in (0, 1]")
-    if pt.packing_friction < 0:
-        raise ConfigError(f"particles.packing_friction = {pt.packing_friction}: must be >= 0")
-    if not 0.0 < pt.restitution <= 1.0:
-        raise ConfigError(f"particles.restitution = {pt.restitution}: must be in (0, 1]")
-    if pt.friction < 0:
-        raise ConfigError(f"particles.friction = {pt.friction}: must be >= 0")
-    if not -1.0 <= pt.tangential_restitution <= 1.0:
-        raise ConfigError(f"particles.tangential_restitution = {pt.tangential_restitution}: must be in [-1, 1]")
-    if pt.wall_restitution != -1.0 and not 0.0 < pt.wall_restitution <= 1.0:
-        raise ConfigError(f"particles.wall_restitution = {pt.wall_restitution}: must be in (0, 1] (or -1: as particles)")
-    if pt.wall_friction != -1.0 and pt.wall_friction < 0:
-        raise ConfigError(f"particles.wall_friction = {pt.wall_friction}: must be >= 0 (or -1: as particles)")
-    if pt.wall_tangential_restitution != -2.0 and not -1.0 <= pt.wall_tangential_restitution <= 1.0:
-        raise ConfigError(f"particles.wall_tangential_restitution = {pt.wall_tangential_restitution}: must be in [-1, 1] (or -2: as particles)")
-    if col.substeps < 1:
-        raise ConfigError(f"collisions.substeps = {col.substeps}: must be >= 1")
-    if col.contact_substeps < 4:
-        raise ConfigError(f"collisions.contact_substeps = {col.contact_substeps}: must be >= 4")
-    if pt.init == "file" and not pt.positions_file:
-        raise ConfigError("particles.init = 'file': set particles.positions_file (.npy, or text with 3 columns)")
-    if pt.init == "file" and not Path(pt.positions_file).is_file():
-        raise ConfigError(f"particles.positions_file = {pt.positions_file!r}: not found (a relative path, like "
-                          f"run.output, is taken from the working directory, here {Path.cwd()})")
+    _check_sieve(cfg)
+    _check_region(cfg)
+    _check_contact_time(cfg)
+
+
+def _check_sieve(cfg: Config) -> None:
+    pt = cfg.particles
     if pt.top_sieve and not any(hi == "outflow" for _, hi in cfg.bc):
         raise ConfigError("particles.top_sieve = true: needs an outflow face on a high side (x_hi, y_hi or z_hi)")
     if pt.top_sieve and any(lo == "outflow" for lo, _ in cfg.bc):
         raise ConfigError("particles.top_sieve = true: an outflow face on a low side is not supported; put it on the high side")
-    if pt.sieve_gap and not pt.top_sieve:
-        raise ConfigError(f"particles.sieve_gap = {pt.sieve_gap:g}: needs particles.top_sieve = true")
     if pt.sieve_gap and cfg.fluid.enabled:
         from .ib.kernels import KERNELS  # lazy: config loading stays free of jax
 
@@ -468,12 +547,10 @@ def _check_particles(cfg: Config) -> None:
             raise ConfigError(f"particles.sieve_gap = {pt.sieve_gap:g}: must be 0 (the least gap) or >= {least:g} grid "
                               f"spacings (kernel {cfg.ib.kernel}, retraction {cfg.ib.retraction:g}), so that the "
                               "kernel support of a sphere on the sieve stays clear of the outflow face")
-    if cfg.ib.transfer == "host":
-        import importlib.util
 
-        if importlib.util.find_spec("numba") is None:
-            raise ConfigError("ib.transfer = 'host': needs numba, which is not installed (pip install 'fluidbed_jax[host]'); "
-                              "allowed without it: 'xla'")
+
+def _check_region(cfg: Config) -> None:
+    pt = cfg.particles
     lo, hi = cfg.particle_region()
     box = cfg.particle_box()
     for a in range(3):
@@ -491,6 +568,10 @@ def _check_particles(cfg: Config) -> None:
                 f"particles.count = {pt.count}: solid fraction {phi:.2f} of particles.region exceeds 0.55 for init = {pt.init!r}; "
                 "enlarge the region (a packed bed comes from init = 'packed', which settles a loose start)"
             )
+
+
+def _check_contact_time(cfg: Config) -> None:
+    pt, col = cfg.particles, cfg.collisions
     if cfg.has_particles and cfg.fluid.enabled and pt.motion == "free":
         # contact duration t_c = contact_substeps dt / substeps; the overlap of a head-on impact at
         # speed v is ~ v t_c / pi: refuse a time step that lets a 1 m/s impact overlap more than 5 % of d
@@ -549,35 +630,40 @@ def _check_cfd_dem(cfg: Config) -> None:
 
 
 def _check(cfg: Config) -> None:
+    """Each section's own values, then what spans sections: the spheres, the devices, the gas's
+    boundaries and solvers, and the time step's stability limits."""
+    for section in (cfg.domain, cfg.particles, cfg.ib, cfg.collisions):
+        section.check()
     _check_particles(cfg)
     if cfg.is_cfd_dem and not cfg.has_particles:
         raise ConfigError("run.model = 'cfd-dem': needs particles (particles.count > 0)")
-    r, d, b, f = cfg.run, cfg.domain, cfg.boundary, cfg.fluid
-    for key, val in (
-        ("run.steps", r.steps),
-        ("run.dt", r.dt),
-        ("run.chunk", r.chunk),
-        ("domain.size", d.size),
-        ("domain.cells", d.cells),
-        ("fluid.density", f.density),
-        ("fluid.viscosity", f.viscosity),
-        ("numerics.max_cfl", cfg.numerics.max_cfl),
-    ):
-        _positive(key, val)
-    if r.devices < 1:
-        raise ConfigError(f"run.devices = {r.devices}: must be >= 1")
+    for section in (cfg.run, cfg.fluid, cfg.numerics):
+        section.check()
+    _check_devices(cfg)
+    cfg.boundary.check()
+    _check_gas(cfg)
+    if not cfg.fluid.enabled:
+        if not cfg.has_particles:
+            raise ConfigError("fluid.enabled = false: a granular-only run needs spheres (particles.count > 0)")
+        return  # no fluid: no fluid stability limits
+    _check_stability(cfg)
+
+
+def _check_devices(cfg: Config) -> None:
+    r, d = cfg.run, cfg.domain
     if r.devices > 1:
-        if cfg.is_cfd_dem or not f.enabled:
+        if cfg.is_cfd_dem or not cfg.fluid.enabled:
             raise ConfigError(f"run.devices = {r.devices}: only a resolved run with gas (run.model = 'dns', fluid.enabled) "
                               f"splits over devices; the unresolved gas grid and a granular run are too small to split")
         a = "xy".index(r.shard_axis)
         if d.cells[a] < 2 * r.devices:
             raise ConfigError(f"run.devices = {r.devices}: domain.cells[{a}] = {d.cells[a]} along run.shard_axis = "
                               f"{r.shard_axis!r}; each device needs at least 2 cells (allowed: devices <= {d.cells[a] // 2})")
-    if r.snapshot_every < 0:
-        raise ConfigError(f"run.snapshot_every = {r.snapshot_every}: must be >= 0 (0 = no field snapshots)")
-    if min(d.cells) < 2:
-        raise ConfigError(f"domain.cells = {list(d.cells)}: need at least 2 cells along every axis")
+
+
+def _check_gas(cfg: Config) -> None:
+    """The held mean flow, the pressure solver and the initial field against the boundaries."""
+    d, f = cfg.domain, cfg.fluid
     if f.hold_mean_velocity:
         for a, axis in enumerate("xyz"):
             if cfg.bc[a][0] != PERIODIC and f.mean_velocity[a] != 0.0:
@@ -586,28 +672,7 @@ def _check(cfg: Config) -> None:
                 )
         if not any(cfg.bc[a][0] == PERIODIC for a in range(3)):
             raise ConfigError("fluid.hold_mean_velocity = true: needs at least one periodic axis")
-    elif any(v != 0.0 for v in f.mean_velocity):
-        raise ConfigError(f"fluid.mean_velocity = {list(f.mean_velocity)}: set but fluid.hold_mean_velocity is false")
-    if cfg.numerics.velocity_scale < 0:
-        raise ConfigError(f"numerics.velocity_scale = {cfg.numerics.velocity_scale}: must be >= 0 (0 = estimate)")
-    for face in FACE_NAMES:
-        kind = getattr(b, face)
-        if kind not in BC_KINDS:
-            raise ConfigError(f"boundary.{face} = {kind!r}: must be one of {', '.join(BC_KINDS)}")
-    for axis, (lo, hi) in zip("xyz", cfg.bc):
-        if (lo == PERIODIC) != (hi == PERIODIC):
-            raise ConfigError(
-                f"boundary.{axis}_lo = {lo!r}, boundary.{axis}_hi = {hi!r}: periodic must be set on both faces of an axis or on neither"
-            )
-    kinds = [k for pair in cfg.bc for k in pair]
-    if INFLOW in kinds and OUTFLOW not in kinds:
-        raise ConfigError("boundary: an 'inflow' face needs an 'outflow' face (mass entering the box must leave it)")
-    if INFLOW in kinds and b.inflow_velocity <= 0:
-        raise ConfigError(f"boundary.inflow_velocity = {b.inflow_velocity}: must be > 0 with an 'inflow' face")
-    if b.inflow_ramp_time < 0:
-        raise ConfigError(f"boundary.inflow_ramp_time = {b.inflow_ramp_time}: must be >= 0 s (0 = impulsive start)")
-    if INFLOW not in kinds and b.inflow_velocity != 0:
-        raise ConfigError(f"boundary.inflow_velocity = {b.inflow_velocity}: set but no face is 'inflow'")
+    kinds = cfg.boundary.kinds
     if cfg.numerics.poisson == "fft" and any(k != PERIODIC for k in kinds):
         raise ConfigError("numerics.poisson = 'fft': needs periodic boundaries on all faces; use 'dense' or 'auto'")
     if cfg.numerics.poisson == "dct-fft":
@@ -623,17 +688,13 @@ def _check(cfg: Config) -> None:
         Lx, Ly = d.size[0], d.size[1]
         if not (math.isclose(Lx, 2 * math.pi, rel_tol=1e-9) and math.isclose(Ly, 2 * math.pi, rel_tol=1e-9)):
             raise ConfigError(f"initial.kind = 'taylor-green': domain.size x and y must be 2*pi, got {list(d.size)}")
-    if r.output and not r.output.endswith((".h5", ".nc")):
-        raise ConfigError(f"run.output = {r.output!r}: must end with .h5 or .nc")
-    if not f.enabled:
-        if not cfg.has_particles:
-            raise ConfigError("fluid.enabled = false: a granular-only run needs spheres (particles.count > 0)")
-        return  # no fluid: no fluid stability limits
-    # Stability limits, computed from the velocity scale (see Config.velocity_scale).
+
+
+def _check_stability(cfg: Config) -> None:
+    """The advective CFL and explicit viscous limits, from the velocity scale (Config.velocity_scale)."""
+    r = cfg.run
     s = cfg.stability()
     limit = min(cfg.numerics.max_cfl, CFL_CEILING)
-    if cfg.numerics.max_cfl > CFL_CEILING:
-        raise ConfigError(f"numerics.max_cfl = {cfg.numerics.max_cfl}: must be <= {CFL_CEILING}")
     if s["cfl"] > limit:
         dt_max = r.dt * limit / s["cfl"]
         raise ConfigError(
