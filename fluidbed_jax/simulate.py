@@ -23,7 +23,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import io
+from . import guards, io
+from .recorder import Recorder, _leaf_name
+from .recorder import state_arrays as state_arrays  # the checkpoint contents (re-exported)
 from .cfd_dem import CFDDEMState, porosities
 from .config import CFL_CEILING, STORED_ABSENT, Config, ConfigAdvisory, advisories, load_config
 from .coupled import BedState
@@ -31,14 +33,8 @@ from .driver import final
 from .fluid import operators as ops
 from .fluid.step import FluidParams, FluidState
 from .grid import INFLOW, OUTFLOW
-from .particles import (
-    did_escape,
-    did_overflow,
-    faces_from_bc,
-    overflow_reasons,
-    reallocate,
-)
-from .particles.state import OVERFLOW_BITS, wall_faces
+from .particles import faces_from_bc, reallocate
+from .particles.state import wall_faces
 from .scene import (
     Scene,
     clock,
@@ -94,10 +90,6 @@ PARTICLE_DIAGNOSTICS = (
 )
 BED_DIAGNOSTICS = ("pressure_drop",)
 CONTACT_DIAGNOSTICS = ("max_overlap",)
-# A free sphere's largest overlap / d beyond which a run stops: config validation refuses a contact
-# duration that lets a 1 m/s impact overlap 5 % of d; 10 % means impacts of ~2 m/s or more, where the
-# soft contact no longer approximates the hard-sphere collision it stands for.
-OVERLAP_CEILING = 0.10
 
 
 def diagnostic_names(scene: Scene) -> tuple:
@@ -220,10 +212,6 @@ def compiled_diagnostics(scene: Scene):
     return jax.jit(scene_diagnostics(scene))
 
 
-def _leaf_name(path) -> str:
-    return jax.tree_util.keystr(path, simple=True, separator="_")
-
-
 def _nonfinite_fields(state) -> list[str]:
     fluid = fluid_of(state)
     bad = []
@@ -258,12 +246,6 @@ def _find_cfl_step(scene: Scene, state, params, n: int) -> tuple[int, float, flo
         if float(d["cfl"]) > CFL_CEILING:
             return int(clock(state)[1]), float(d["cfl"]), float(d["max_velocity"])
     return int(clock(state)[1]), float(d["cfl"]), float(d["max_velocity"])  # pragma: no cover - deterministic
-
-
-def state_arrays(state) -> dict:
-    """Every leaf of a state by its path name (e.g. ``fluid_vel_0``): the checkpoint contents."""
-    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
-    return {_leaf_name(path): leaf for path, leaf in leaves}
 
 
 def state_from_arrays(arrays: dict, template, added: tuple = ()):
@@ -392,6 +374,73 @@ def default_output(cfg: Config) -> Path:
     return Path(cfg.run.output) if cfg.run.output else Path("runs") / f"{cfg.run.name}.h5"
 
 
+@dataclasses.dataclass
+class RunStart:
+    """Where a run starts: its config, scene, state and parameters, the run file it writes (``path``,
+    created or continued) and its clock (``time_origin``; the step is the state's)."""
+
+    cfg: Config
+    scene: Scene
+    state: object
+    params: object
+    path: Path
+    time_origin: float
+
+
+def start_run(config, restart=None, *, out=None, overwrite: bool = False, params=None) -> RunStart:
+    """Load ``config``, build the scene and its state (fresh, or from the checkpoint of the run file
+    ``restart``), and open the output: a new run file, or the restarted one (copied to ``out`` where
+    ``out`` names another file). Refuses bad output names, an existing output without ``overwrite``,
+    a restart that changes a key that shapes the run, and a run file beyond ``run.steps``; warns of
+    settings where the stability map lost accuracy and of a changed time step."""
+    cfg = load_config(config)
+    if out is not None and Path(out).suffix not in (".h5", ".nc"):
+        raise io.RunFileError(f"output {str(out)!r}: must end with .h5 or .nc")
+    if restart is not None:
+        arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
+        _check_restart_compatible(cfg, stored)
+        scene, state = _restart_state(cfg, arrays, attrs)
+        origin, old_dt = _clock_origin(cfg, stored, attrs, state)
+        path = Path(out) if out is not None else Path(restart)
+        if path.resolve() != Path(restart).resolve():
+            io.copy_run_file(restart, path)
+    else:
+        origin, old_dt = 0.0, None
+        scene = scene_from_config(cfg)
+        path = Path(out) if out is not None else default_output(cfg)
+        if path.exists() and not overwrite:
+            raise io.RunFileError(f"output {str(path)!r} exists: choose another --out, pass --overwrite, or --restart from it")
+        io.check_output_dir(path)  # before the initial state, which may settle a packing and cache it beside the output
+        state = initial_state(cfg, scene)
+    if params is None:
+        params = params_from_config(cfg, scene)
+    if origin != 0.0:
+        params = with_time_origin(params, origin)
+    if restart is None:
+        if overwrite and path.exists():
+            path.unlink()
+        io.create_run_file(path, scene.grid, cfg.to_dict(), np.dtype(scene.precision), diagnostic_names(scene),
+                           fluid=scene.fluid, n_particles=cfg.particles.count)
+    if scene.devices > 1:
+        state = place(state, scene.devices, scene.shard_axis)
+    start_step = int(clock(state)[1])
+    if start_step > cfg.run.steps:
+        raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {cfg.run.steps}")
+    for msg in advisories(cfg):  # the input is valid; settings where the stability map lost accuracy
+        warnings.warn(msg, ConfigAdvisory, stacklevel=3)
+    if old_dt is not None:
+        warnings.warn(
+            f"run.dt changes from {old_dt:g} s to {cfg.run.dt:g} s at step {start_step} (t = {float(clock(state)[0]):.6g} s): "
+            "the clock goes on from the checkpoint's time. The first step extrapolates the old step's gas tendency "
+            "as if the step had not changed (first order for that one step), and the contact duration "
+            "(collisions.contact_substeps * dt / substeps) and stiffness follow the new step, for contacts in progress too",
+            RuntimeWarning, stacklevel=3)
+    if restart is not None:
+        io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
+        io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)
+    return RunStart(cfg, scene, state, params, path, origin)
+
+
 def run(
     config,
     out=None,
@@ -413,172 +462,63 @@ def run(
     Returns:
         summary dict: ``path``, ``steps``, ``wall_s``, ``compile_s``, ``steps_per_s``, final diagnostics.
     """
-    cfg = load_config(config)
-    if out is not None and Path(out).suffix not in (".h5", ".nc"):
-        raise io.RunFileError(f"output {str(out)!r}: must end with .h5 or .nc")
-    if restart is not None:
-        arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
-        _check_restart_compatible(cfg, stored)
-        scene, state = _restart_state(cfg, arrays, attrs)
-        origin, old_dt = _clock_origin(cfg, stored, attrs, state)
-        path = Path(out) if out is not None else Path(restart)
-        if path.resolve() != Path(restart).resolve():
-            io.copy_run_file(restart, path)
-    else:
-        origin, old_dt = 0.0, None
-        scene = scene_from_config(cfg)
-        path = Path(out) if out is not None else default_output(cfg)
-        if path.exists() and not overwrite:
-            raise io.RunFileError(f"output {str(path)!r} exists: choose another --out, pass --overwrite, or --restart from it")
-        io.check_output_dir(path)  # before the initial state, which may settle a packing and cache it beside the output
-        state = initial_state(cfg, scene)
-    grid = scene.grid
-    if params is None:
-        params = params_from_config(cfg, scene)
-    if origin != 0.0:
-        params = with_time_origin(params, origin)
-    if restart is None:
-        if overwrite and path.exists():
-            path.unlink()
-        io.create_run_file(path, grid, cfg.to_dict(), np.dtype(scene.precision), diagnostic_names(scene),
-                           fluid=scene.fluid, n_particles=cfg.particles.count)
-    if scene.devices > 1:
-        state = place(state, scene.devices, scene.shard_axis)
-    diag_fn = compiled_diagnostics(scene)
+    st = start_run(config, restart, out=out, overwrite=overwrite, params=params)
+    cfg, scene, state, params, total = st.cfg, st.scene, st.state, st.params, st.cfg.run.steps
+    recorder = Recorder(st.path, cfg.run.snapshot_every, cfg.run.dt, st.time_origin)
     start_step = int(clock(state)[1])
-    total = cfg.run.steps
-    if start_step > total:
-        raise io.RunFileError(f"--restart: the run file is at step {start_step}, beyond run.steps = {total}")
-    for msg in advisories(cfg):  # the input is valid; settings where the stability map lost accuracy
-        warnings.warn(msg, ConfigAdvisory, stacklevel=2)
-    if old_dt is not None:
-        warnings.warn(
-            f"run.dt changes from {old_dt:g} s to {cfg.run.dt:g} s at step {start_step} (t = {float(clock(state)[0]):.6g} s): "
-            "the clock goes on from the checkpoint's time. The first step extrapolates the old step's gas tendency "
-            "as if the step had not changed (first order for that one step), and the contact duration "
-            "(collisions.contact_substeps * dt / substeps) and stiffness follow the new step, for contacts in progress too",
-            RuntimeWarning, stacklevel=2)
-    if restart is not None:
-        io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
-        io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)
-
-    def record(state, chunk_index, final, d):
-        t, s = (float(x) for x in clock(state))
-        s = int(s)
-        io.append_diagnostics(path, t, s, d)
-        every = cfg.run.snapshot_every
-        if every > 0 and (chunk_index % every == 0 or final):
-            fl = fluid_of(state)
-            io.append_snapshot(path, t, s, None if fl is None else fl.vel, None if fl is None else fl.p,
-                               particles=_particle_snapshot(state))
-        io.write_checkpoint(path, state_arrays(state), attrs={"particle_scene": _scene_attrs(scene),
-                                                              "clock": json.dumps({"dt": cfg.run.dt, "time_origin": origin})})
-        return d
-
-    diags = {k: float(v) for k, v in diag_fn(state, params).items()}
+    diags = _diagnostics_of(scene, state, params)
     if restart is None:
-        record(state, 0, total == 0, diags)
+        recorder.record(scene, state, 0, total == 0, diags)
     bar = _Progress(total, start_step, progress)
     t0 = _time.perf_counter()
-    compile_s = 0.0
-    first = True
-    chunk_index = start_step // cfg.run.chunk
-    redo = 0
+    compile_s, chunk_index, redo = None, start_step // cfg.run.chunk, 0
     try:
         while int(clock(state)[1]) < total:
-            step_now = int(clock(state)[1])
-            n = min(cfg.run.chunk, total - step_now)
-            fn = compiled_chunk(scene, n)
+            n = min(cfg.run.chunk, total - int(clock(state)[1]))
             state = _reset_max_overlap(state)
-            tc = _time.perf_counter()
-            new = fn(state, params)
-            jax.block_until_ready(new)
-            if first:
-                compile_s = _time.perf_counter() - tc  # first call: compile + run (reported apart)
-                first = False
-            ps = _particle_state(new)
-            bad = _nonfinite_fields(new)
-            d = None if bad else {k: float(v) for k, v in diag_fn(new, params).items()}
-            gas_unstable = bool(bad) or (scene.fluid and d["cfl"] > CFL_CEILING)
-            overflowed = ps is not None and did_overflow(ps)
-            grow = ps
-            if overflowed and gas_unstable:
-                # the skin and margin bits of a non-finite state say nothing: grow the capacities only
-                keep = sum(OVERFLOW_BITS[k] for k in ("cell_capacity", "max_neighbours", "max_contacts", "max_wall_contacts"))
-                grow = dataclasses.replace(ps, overflow=ps.overflow & keep)
-            if overflowed and did_overflow(grow) and redo < MAX_REDO:
-                # A static capacity was too small: grow it from the chunk's start and redo the chunk. An
-                # overflow is redone first even when the chunk also went non-finite: from the step a
-                # capacity overflows, contacts are lost, spheres run into each other and can drive the
-                # gas unstable within the same chunk (the counts of a non-finite state are lost too, so
-                # the capacities then grow faster). A gas that goes unstable with capacities that hold
-                # is reported below as such.
-                reasons = overflow_reasons(grow)
-                redo += 1
-                msg = f"steps {step_now}..{step_now + n} redone with larger particle capacities ({', '.join(reasons)})"
+            chunk, seconds = _run_chunk(scene, state, params, n, redo)
+            compile_s = seconds if compile_s is None else compile_s  # first call: compile + run (reported apart)
+            verdict = guards.judge(chunk)
+            if verdict.action == "redo":
                 if progress:
-                    print(f"fluidbed: {msg}", file=sys.stderr)
+                    print(f"fluidbed: {verdict.message}", file=sys.stderr)
                 else:
-                    warnings.warn(msg, RuntimeWarning, stacklevel=2)
-                scene, state = _reallocate(scene, state, grow, factor=2.0 if gas_unstable else 1.5)
+                    warnings.warn(verdict.message, RuntimeWarning, stacklevel=2)
+                scene, state = _reallocate(scene, state, verdict.grown, factor=verdict.factor)
+                redo += 1
                 continue
-            if overflowed and not gas_unstable:
-                raise SimulationError(
-                    f"steps {step_now}..{step_now + n}: the particle step still overflows ({', '.join(overflow_reasons(ps))}) "
-                    f"after {MAX_REDO} reallocations; the run file keeps everything up to step {step_now}"
-                )
-            after = f" after {redo} reallocation(s) of the particle capacities" if redo else ""
-            also = f"; the particle step overflowed too ({', '.join(overflow_reasons(ps))}){after}" if overflowed else (f";{after}" if redo else "")
-            redo = 0
-            if bad:
-                s, fields = _find_bad_step(scene, state, params, n)
-                raise SimulationError(
-                    f"non-finite {', '.join(fields)} at step {s} (t = {float(clock(state)[0]):.6g} s + ...){also}; "
-                    f"the run file keeps everything up to step {step_now} and its checkpoint"
-                )
-            if ps is not None and did_escape(ps):
-                ids = np.flatnonzero(np.asarray(ps.escaped))
-                raise SimulationError(
-                    f"sphere(s) {ids[:10].tolist()} left the box or came within the immersed-boundary kernel's reach "
-                    f"of the outflow face during steps {step_now}..{step_now + n}; give the bed more room before the "
-                    f"outflow, or set particles.top_sieve = true (a mesh that holds the spheres back; it may be added "
-                    f"with --restart). The run file keeps everything up to step {step_now}"
-                )
-            if scene.fluid and d["cfl"] > CFL_CEILING:
-                first, cfl1, umax1 = _find_cfl_step(scene, state, params, n)
-                raise SimulationError(
-                    f"CFL number {d['cfl']:.3g} > {CFL_CEILING} at step {int(clock(new)[1])} (max |u| = "
-                    f"{d['max_velocity']:.3g} m/s; first above {CFL_CEILING} at step {first}: CFL {cfl1:.3g}, max |u| = "
-                    f"{umax1:.3g} m/s){also}: the time step is unstable for this flow; reduce run.dt (it may change with --restart). "
-                    f"The run file keeps everything up to step {step_now}"
-                )
-            if d.get("max_overlap", 0.0) > OVERLAP_CEILING:
-                raise SimulationError(
-                    f"sphere overlap {100 * d['max_overlap']:.3g} % of the diameter during steps {step_now}..{step_now + n} "
-                    f"(> {100 * OVERLAP_CEILING:g} %; max sphere speed {d['particle_max_speed']:.3g} m/s): the contacts are too soft "
-                    f"for these impact speeds; raise collisions.substeps or reduce run.dt. "
-                    f"The run file keeps everything up to step {step_now}"
-                )
-            state, diags = new, d
+            if verdict.action == "stop":
+                raise SimulationError(verdict.message)
+            state, diags, redo = chunk.new, chunk.diagnostics, 0
             chunk_index += 1
-            record(state, chunk_index, int(clock(state)[1]) >= total, diags)
+            recorder.record(scene, state, chunk_index, int(clock(state)[1]) >= total, diags)
             bar.update(n, diags)
     finally:
         bar.close()
     wall = _time.perf_counter() - t0
     steps_done = int(clock(state)[1]) - start_step
-    return {
-        "path": str(path),
-        "steps": steps_done,
-        "final_step": int(clock(state)[1]),
-        "time": float(clock(state)[0]),
-        "wall_s": wall,
-        "compile_s": compile_s,
-        "steps_per_s": steps_done / wall if wall > 0 else float("nan"),
-        "diagnostics": diags,
-        "state": state,
-        "scene": scene,
-    }
+    return {"path": str(st.path), "steps": steps_done, "final_step": int(clock(state)[1]), "time": float(clock(state)[0]),
+            "wall_s": wall, "compile_s": compile_s or 0.0, "steps_per_s": steps_done / wall if wall > 0 else float("nan"),
+            "diagnostics": diags, "state": state, "scene": scene}
+
+
+def _diagnostics_of(scene: Scene, state, params) -> dict:
+    return {k: float(v) for k, v in compiled_diagnostics(scene)(state, params).items()}
+
+
+def _run_chunk(scene: Scene, state, params, n: int, redo: int):
+    """``n`` steps from ``state``: the :class:`guards.Chunk` the guards judge, and the call's seconds."""
+    fn = compiled_chunk(scene, n)
+    tc = _time.perf_counter()
+    new = fn(state, params)
+    jax.block_until_ready(new)
+    seconds = _time.perf_counter() - tc
+    bad = _nonfinite_fields(new)
+    return guards.Chunk(
+        old=state, new=new, params=params, first_step=int(clock(state)[1]), steps=n, fluid=scene.fluid, bad=bad,
+        diagnostics=None if bad else _diagnostics_of(scene, new, params), redo=redo, max_redo=MAX_REDO,
+        replay_nonfinite=lambda: _find_bad_step(scene, state, params, n),
+        replay_cfl=lambda: _find_cfl_step(scene, state, params, n)), seconds
 
 
 def _particle_state(state):
@@ -610,26 +550,8 @@ def _reallocate(scene: Scene, state, failed, factor: float = 1.5):
     return _with_particle_scene(scene, pscene), _with_particles(state, ps)
 
 
-def _particle_snapshot(state):
-    kin = particles_of(state)
-    if kin is None:
-        return None
-    out = dict(zip(("particle_position", "particle_velocity", "particle_spin"), kin))
-    for name, attr in (("particle_force", "force"), ("particle_torque", "torque")):
-        if getattr(state, attr, None) is not None:
-            out[name] = getattr(state, attr)
-    return out
-
-
-_SCENE_CAPACITIES = ("skin", "max_neighbours", "cell_capacity", "max_contacts", "max_wall_contacts", "margin_factor")
 # reallocations of one chunk before the run stops (each grows the short capacities by 1.5)
 MAX_REDO = 5
-
-
-def _scene_attrs(scene: Scene) -> str:
-    if scene.particles is None:
-        return "{}"
-    return json.dumps({k: getattr(scene.particles, k) for k in _SCENE_CAPACITIES})
 
 
 def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
