@@ -71,3 +71,36 @@ def test_no_import_cycle():
     graph = {m: _imports(m, p, modules) for m, p in modules.items()}
     assert "fluidbed_jax.ib.host" in graph["fluidbed_jax.ib.transfer"]  # the scan sees imports
     assert _cycles(graph) == []
+
+
+def _function_lengths(source: str):
+    """``(name, line, own lines, lines with nested functions)`` of every function in ``source``; a
+    function's own lines are its span less the spans of the functions defined directly inside it."""
+    out = []
+
+    def visit(node, inside):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                span = child.end_lineno - child.lineno + 1
+                nested = []
+                visit(child, nested)
+                out.append((child.name, child.lineno, span - sum(nested), span))
+                inside.append(span)
+            else:
+                visit(child, inside)
+
+    visit(ast.parse(source), [])
+    return out
+
+
+def test_the_length_count_subtracts_nested_functions():
+    src = "def f():\n    x = 1\n    def g():\n        y = 2\n        return y\n    return g\n"
+    assert sorted(_function_lengths(src)) == [("f", 1, 3, 6), ("g", 3, 3, 3)]
+
+
+def test_no_function_over_90_lines_of_its_own():
+    """No package function is over 90 lines of its own, or 150 with the functions inside it."""
+    long = [f"{p.relative_to(PACKAGE)}:{line} {name} ({own} own, {span} in all)"
+            for p in sorted(PACKAGE.rglob("*.py")) for name, line, own, span in _function_lengths(p.read_text())
+            if own > 90 or span > 150]
+    assert long == []

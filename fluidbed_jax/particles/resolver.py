@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -58,27 +59,56 @@ MIN_BUCKET_SLOTS = 256
 # The kernel for one contact, vmapped over the per-step contact list
 
 
-def _contact_kernel(xa, xb, va, vb, wa, wb, Ra, Rb, valid, age, impact, spring, normal, coeffs, h, n_c, box, periodic):
-    """Force and torques at one contact between body a and body b (a sphere, or for a wall the foot
-    point of a on the wall plane: radius 0, infinite mass, at rest).
+class Body(NamedTuple):
+    """One side of a contact: centre, velocity, spin (3 each) and radius (for a wall: a's foot point on
+    the wall plane, at rest, radius 0)."""
 
-    Returns (19,): force on a (3), torque on a (3), torque on b (3), age, impact (3), spring (3), normal (3).
-    """
-    d = minimum_image(xa - xb, box, periodic)
+    x: jnp.ndarray
+    v: jnp.ndarray
+    w: jnp.ndarray
+    R: jnp.ndarray
+
+
+class History(NamedTuple):
+    """A contact's state carried between substeps and steps (:func:`contact.contact_force`): substeps
+    since impact, the impact velocity, the tangential spring, the normal frozen at impact."""
+
+    age: jnp.ndarray
+    impact: jnp.ndarray
+    spring: jnp.ndarray
+    normal: jnp.ndarray
+
+
+# One packed kernel output per contact, (19,): XLA's CPU fusion then computes the kernel once instead of
+# once per output (measured 2-3x faster for 1 500-20 000 contacts). Rows: force on a, torque on a,
+# torque on b, then the history (age, impact, spring, normal).
+def _pack(F, Ta, Tb, age, impact, spring, n):
+    """The outputs of one contact in one array; the normal ``n`` is kept while the contact is open."""
+    return jnp.concatenate([F, Ta, Tb, age[None].astype(F.dtype), impact, spring, jnp.where(age > 0, n, 0.0)])
+
+
+def _unpack(out):
+    """``(F, Ta, Tb, History)`` of packed outputs (19, C)."""
+    return out[0:3], out[3:6], out[6:9], History(out[9].astype(jnp.int32), out[10:13], out[13:16], out[16:19])
+
+
+def _contact_kernel(a: Body, b: Body, valid, hist: History, coeffs, h, n_c, box, periodic):
+    """Force and torques at one contact between body a and body b (a sphere, or a wall's foot point),
+    packed with the contact's new history (:func:`_pack`)."""
+    d = minimum_image(a.x - b.x, box, periodic)
     dist = norm3(d)
     # During the collision phase the contact plane is frozen at its orientation at impact (as in the
     # hard-sphere model): normal ``n0`` stored at onset, overlap measured along it. Otherwise the line of
     # centres turns by ~|v_t| t_c / (R_a + R_b) during the contact and the outcome errs by that order;
     # frozen, the error is that of the first in-contact substep, ~|v_t| h / (R_a + R_b) (n_c times less).
-    frozen = (age > 0) & (age < n_c)
-    n = jnp.where(frozen, normal, safe_divide(d, dist))
-    overlap = Ra + Rb - jnp.where(frozen, dot3(d, normal), dist)
-    v_ab = va - vb - cross3(Ra * wa + Rb * wb, n)
-    F, age, impact, spring = contact_force(n, overlap, v_ab, valid & (dist > 0), coeffs, h, n_c, age, impact, spring)
+    frozen = (hist.age > 0) & (hist.age < n_c)
+    n = jnp.where(frozen, hist.normal, safe_divide(d, dist))
+    overlap = a.R + b.R - jnp.where(frozen, dot3(d, hist.normal), dist)
+    v_ab = a.v - b.v - cross3(a.R * a.w + b.R * b.w, n)
+    F, age, impact, spring = contact_force(n, overlap, v_ab, valid & (dist > 0), coeffs, h, n_c, hist.age, hist.impact,
+                                           hist.spring)
     nF = cross3(n, F)
-    # One packed output (19,): XLA's CPU fusion then computes the kernel once instead of once per output
-    # (measured 2-3x faster for 1 500-20 000 contacts).
-    return jnp.concatenate([F, -Ra * nF, -Rb * nF, age[None].astype(F.dtype), impact, spring, jnp.where(age > 0, n, 0.0)])
+    return _pack(F, -a.R * nF, -b.R * nF, age, impact, spring, n)
 
 
 def _wall_geometry(scene: ParticleScene):
@@ -97,6 +127,266 @@ def _bit(cond, name):
 
 
 # ---------------------------------------------------------------------------------------------
+# One step in stages: bodies, bounds, neighbour list, contact lists, substeps, histories and flags
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """The static shape of a scene's step: counts, capacities, the walls, what is switched on."""
+
+    scene: ParticleScene
+    N: int
+    K: int
+    W: int
+    P: int
+    Q: int
+    pairs_on: bool
+    walls_on: bool
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    @classmethod
+    def of(cls, scene: ParticleScene) -> "_Layout":
+        pairs_on = scene.search != "none" and scene.max_neighbours > 0 and scene.max_contacts > 0
+        walls_on = len(scene.walls) > 0 and scene.max_wall_contacts > 0
+        normals, offsets = _wall_geometry(scene)
+        return cls(scene, scene.n, scene.max_neighbours, len(scene.walls), scene.max_contacts if pairs_on else 0,
+                   scene.max_wall_contacts if walls_on else 0, pairs_on, walls_on, normals, offsets)
+
+
+class _Bodies(NamedTuple):
+    """The spheres' constants and accelerations over one step; the ``_p`` arrays have one padding row
+    (index N: zero inverse mass and inertia, the body b of a wall contact)."""
+
+    p: ParticleParams
+    dt: jnp.ndarray
+    h: jnp.ndarray
+    R: jnp.ndarray
+    inv_m: jnp.ndarray
+    inv_I: jnp.ndarray
+    acc: jnp.ndarray
+    alpha: jnp.ndarray
+    R_p: jnp.ndarray
+    im_p: jnp.ndarray
+    iI_p: jnp.ndarray
+    acc_T: jnp.ndarray = None  # (3, N): the substeps' layout
+    alpha_T: jnp.ndarray = None
+
+
+def _pad(x):
+    return jnp.concatenate([x, jnp.zeros((1,) + x.shape[1:], x.dtype)], axis=0)
+
+
+def _bodies(lay: _Layout, state: ParticleState, params: ParticleParams, ext_force, ext_torque, dt) -> _Bodies:
+    dtype = state.pos.dtype
+    p = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
+    dt = jnp.asarray(dt, dtype)
+    h = dt / lay.scene.substeps
+    R = p.radii(lay.N, dtype)
+    m = p.masses(lay.N, dtype)
+    inv_m = 1.0 / m
+    inv_I = 1.0 / (0.4 * m * R * R)
+    acc = jnp.asarray(ext_force, dtype) * inv_m[:, None] + p.gravity[None, :]
+    alpha = jnp.asarray(ext_torque, dtype) * inv_I[:, None]
+    return _Bodies(p, dt, h, R, inv_m, inv_I, acc, alpha, None, None, None)
+
+
+class _Bounds(NamedTuple):
+    """Displacement bounds of a step: the speed bound ``u`` per sphere, the global ``s``, the gaps of
+    the listed pairs and to the walls at the step's start, the largest overlap so far, the flags."""
+
+    u: jnp.ndarray
+    s: jnp.ndarray
+    amag: jnp.ndarray
+    gap0: jnp.ndarray
+    wgap0: jnp.ndarray
+    max_overlap: jnp.ndarray
+    bits: jnp.ndarray
+    normals: jnp.ndarray  # (W, 3) the walls' unit normals into the box, and offsets: gap = n . x + offset
+    offsets: jnp.ndarray
+
+
+def _pair_gap(lay: _Layout, sp, b: _Bodies, nbr):
+    sg = jax.lax.stop_gradient
+    return jnp.sqrt(gathered_distance2(sp, nbr, lay.scene.box, lay.scene.periodic)) - sg(b.R[:, None] + b.R_p[nbr])
+
+
+def _bounds(lay: _Layout, state: ParticleState, b: _Bodies, sp) -> _Bounds:
+    """Bounds on each sphere's displacement during this step (they only select: no gradient):
+    ``s_i = margin dt (u_i + |a_i| dt)``. ``u_i = |v_i| + (pi / t_c) delta_i`` bounds the speed i can
+    reach from its own motion and the elastic energy of its open contacts (delta_i its largest
+    overlap; pi / t_c >= the contact frequency), maximised over i and its listed neighbours
+    (:func:`_local_bounds`: a sphere can be hit and move at a neighbour's speed); the margin factor
+    (default 2) covers further speed-ups by collisions within the step. A sphere whose path is longer
+    is caught after the step (missed_contact). The floor (1 % of the largest radius) keeps near-rest
+    packings from tripping that check."""
+    sg, scene, dt, dtype = jax.lax.stop_gradient, lay.scene, b.dt, sp.dtype
+    speed = jnp.sqrt(jnp.sum(sg(state.vel) ** 2, axis=1))
+    amag = jnp.sqrt(jnp.sum(sg(b.acc) ** 2, axis=1))
+    overlap = jnp.zeros((lay.N,), dtype)
+    gap0 = wgap0 = normals = offsets = None
+    if lay.pairs_on:
+        gap0 = _pair_gap(lay, sp, b, state.nbr)  # the current list holds every open contact
+        overlap = jnp.maximum(overlap, jnp.max(jnp.where(state.nbr < lay.N, -gap0, 0.0), axis=1))
+    if lay.walls_on:
+        normals = jnp.asarray(lay.normals, dtype)
+        offsets = jnp.asarray(lay.offsets, dtype)
+        wgap0 = sp @ normals.T + offsets[None, :] - sg(b.R)[:, None]  # (N, W)
+        overlap = jnp.maximum(overlap, jnp.max(-wgap0, axis=1))
+    u = speed + (math.pi * scene.substeps / (scene.contact_substeps * dt)) * overlap
+    max_overlap = jnp.maximum(state.max_overlap, jnp.max(overlap / (2.0 * sg(b.R))))
+    floor = 0.01 * scene.radius_max
+    s = jnp.maximum(scene.margin_factor * dt * (jnp.max(u) + jnp.max(amag) * dt), floor)
+    bits = state.overflow | _bit(jnp.max(sg(b.R)) > scene.radius_max * (1.0 + 1e-12), "radius")
+    return _Bounds(u, s, amag, gap0, wgap0, max_overlap, bits, normals, offsets)
+
+
+def _refresh_list(lay: _Layout, state: ParticleState, b: _Bodies, bd: _Bounds, sp, hist):
+    """Cell list only: rebuild the neighbour list (``lax.cond``) if some sphere moved more than
+    ``skin/2 - s`` since the last build, carrying the contact histories over by neighbour id.
+    Returns ``(nbr, nbr_pos, hist, bits, gap0)``."""
+    scene = lay.scene
+    nbr, nbr_pos, bits, gap0 = state.nbr, state.nbr_pos, bd.bits, bd.gap0
+    if not (lay.pairs_on and scene.search == "cells"):
+        return nbr, nbr_pos, hist, bits, gap0
+    disp = jnp.max(safe_norm(minimum_image(sp - nbr_pos, scene.box, scene.periodic)))
+
+    def rebuilt(nbr, hist, gap0):
+        new, _, _, bits = cell_list(sp, scene)
+        return new, sp, remap_history(nbr, new, lay.N, *hist), bits, _pair_gap(lay, sp, b, new)
+
+    nbr, nbr_pos, hist, bn, gap0 = jax.lax.cond(
+        disp + bd.s >= 0.5 * scene.skin,
+        rebuilt,
+        lambda nbr, hist, gap0: (nbr, nbr_pos, hist, jnp.zeros((), jnp.int32), gap0),
+        nbr, hist, gap0,
+    )  # fmt: skip
+    return nbr, nbr_pos, hist, bits | bn, gap0
+
+
+def _pair_list(lay: _Layout, b: _Bodies, nbr, gap0, s_i, hist, bits):
+    """The pairs ``j > i`` closer than ``R_i + R_j + s_i + s_j``, compacted into the front of
+    ``max_contacts`` slots: ``(part, slot, count, bits)``, ``bits`` with the capacity's overflow bit.
+    A part's fields: ia, ib (body ids; N = the padding
+    row), wall (bool), wn/woff (wall plane), e/mu/beta0, valid, hist."""
+    N, K, P, dtype = lay.N, lay.K, lay.P, s_i.dtype
+    ids = jnp.arange(N, dtype=jnp.int32)[:, None]
+    upper = (nbr > ids) & (nbr < N)
+    close = upper & (gap0 < s_i[:, None] + _pad(s_i)[nbr])
+    n_close = jnp.sum(close, dtype=jnp.int32)
+    bits = bits | _bit(n_close > P, "max_contacts")
+    (slot,) = jnp.nonzero(close.reshape(-1), size=P, fill_value=N * K)
+    valid = jnp.arange(P) < jnp.minimum(n_close, P)
+    get = lambda x: x.reshape((N * K,) + x.shape[2:]).at[slot].get(mode="fill", fill_value=0)  # noqa: E731
+    one = jnp.ones((P,), dtype)
+    p = b.p
+    part = dict(
+        ia=jnp.where(valid, slot // K, N).astype(jnp.int32),
+        ib=jnp.where(valid, nbr.reshape(-1).at[slot].get(mode="fill", fill_value=N), N).astype(jnp.int32),
+        wall=jnp.zeros((P,), bool), wn=jnp.zeros((3, P), dtype), woff=jnp.zeros((P,), dtype),
+        e=p.restitution * one, mu=p.friction * one, beta0=p.tangential_restitution * one, valid=valid,
+        hist=History(get(hist[0]), *(get(x).T for x in hist[1:])),
+    )  # fmt: skip
+    return part, slot, n_close, bits
+
+
+def _wall_list(lay: _Layout, state: ParticleState, b: _Bodies, bd: _Bounds, s_i, bits):
+    """The sphere–wall pairs closer than ``R + s_i``, compacted into ``max_wall_contacts`` slots:
+    ``(part, slot, count, bits)`` (as :func:`_pair_list`'s; ib = N, the wall's foot point)."""
+    N, W, Q, dtype = lay.N, lay.W, lay.Q, s_i.dtype
+    normals, offsets = bd.normals, bd.offsets
+    wclose = bd.wgap0 < s_i[:, None]
+    n_wclose = jnp.sum(wclose, dtype=jnp.int32)
+    bits = bits | _bit(n_wclose > Q, "max_wall_contacts")
+    (wslot,) = jnp.nonzero(wclose.reshape(-1), size=Q, fill_value=N * W)
+    wvalid = jnp.arange(Q) < jnp.minimum(n_wclose, Q)
+    wf = jnp.where(wvalid, wslot % W, 0).astype(jnp.int32)
+    wn = normals[wf].T
+    wget = lambda x: x.reshape((N * W,) + x.shape[2:]).at[wslot].get(mode="fill", fill_value=0)  # noqa: E731
+    one = jnp.ones((Q,), dtype)
+    p = b.p
+    part = dict(
+        ia=jnp.where(wvalid, wslot // W, N).astype(jnp.int32), ib=jnp.full((Q,), N, jnp.int32),
+        wall=jnp.ones((Q,), bool), wn=wn, woff=offsets[wf],
+        e=p.wall_restitution * one, mu=p.wall_friction * one, beta0=p.wall_tangential_restitution * one,
+        valid=wvalid, hist=History(wget(state.wall_age), wget(state.wall_impact).T, wget(state.wall_spring).T, wn),
+    )  # fmt: skip
+    return part, wslot, n_wclose, bits
+
+
+def _substeps(lay: _Layout, kernel, b: _Bodies, state: ParticleState, parts, sizes):
+    """The substep loop over the first ``sizes[k]`` slots of each part (the valid ones are in front), in
+    structure-of-arrays layout ((3, N) state, (k, C) contact arrays): contact forces per pair,
+    scatter-added with equal and opposite signs, then the symplectic-Euler update. Returns
+    ``(x, v, w, histories per part (full length), path)``, ``path`` the distance each sphere went."""
+    N, n_sub, n_c, dtype, sg = lay.N, lay.scene.substeps, lay.scene.contact_substeps, state.pos.dtype, jax.lax.stop_gradient
+    acc_T, alpha_T = b.acc_T, b.alpha_T
+    padT = lambda x: jnp.concatenate([x, jnp.zeros((3, 1), x.dtype)], axis=1)  # noqa: E731
+    heads = [jax.tree.map(lambda a: a[..., :n], part) for part, n in zip(parts, sizes)]
+    c = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=-1), *heads)
+    ia, ib, wall = c["ia"], c["ib"], c["wall"]
+    Ra, Rb = b.R_p[ia], b.R_p[ib]
+    # Per-contact constants, computed once per step (not per substep).
+    inv_mass = jnp.where(c["valid"], b.im_p[ia] + b.im_p[ib], 1.0)
+    coef = contact_coefficients(c["e"], c["mu"], c["beta0"], inv_mass, Ra * Ra * b.iI_p[ia] + Rb * Rb * b.iI_p[ib], b.h, n_c)
+
+    def substep(_, carry):
+        x, v, w, hc, path = carry  # (3, N) each
+        # Index N (padding; the body b of a wall contact) reads a zero column, and its forces go to a
+        # column that is dropped. (Measured: this (3, N) layout beats row-packed (N, 9) gathers/scatters
+        # by ~20 % at 500-7 000 spheres.)
+        xp, vp, wp = padT(x), padT(v), padT(w)
+        xa = xp[:, ia]
+        foot = xa - (dot3(c["wn"], xa) + c["woff"])[None, :] * c["wn"]  # a's foot point on its wall
+        xb = jnp.where(wall[None, :], foot, xp[:, ib])
+        va, vb, wa, wb = vp[:, ia], vp[:, ib], wp[:, ia], wp[:, ib]
+        F, Ta, Tb, hc = _unpack(kernel(Body(xa, va, wa, Ra), Body(xb, vb, wb, Rb), c["valid"], hc, coef, b.h))
+        f = jnp.zeros((3, N + 1), dtype).at[:, ia].add(F).at[:, ib].add(-F)
+        tau = jnp.zeros((3, N + 1), dtype).at[:, ia].add(Ta).at[:, ib].add(Tb)
+        v = v + b.h * (acc_T + f[:, :N] * b.inv_m[None, :])
+        w = w + b.h * (alpha_T + tau[:, :N] * b.inv_I[None, :])
+        x = x + b.h * v
+        path = path + b.h * jnp.sqrt(sg(v[0] ** 2 + v[1] ** 2 + v[2] ** 2))  # bounds every displacement
+        return x, v, w, hc, path
+
+    init = (state.pos.T, state.vel.T, state.omega.T, c["hist"], jnp.zeros((N,), dtype))
+    x, v, w, hc, path = jax.lax.fori_loop(0, n_sub, substep, init)
+    out, start = [], 0
+    for part, n in zip(parts, sizes):
+        full = part["valid"].shape[0]
+        out.append(History(*(
+            jnp.concatenate([a[..., start : start + n], jnp.zeros(a.shape[:-1] + (full - n,), a.dtype)], axis=-1)
+            for a in hc
+        )))  # fmt: skip
+        start += n
+    return x, v, w, tuple(out), path
+
+
+def _move(lay: _Layout, kernel, b: _Bodies, state: ParticleState, parts, counts):
+    """The substeps of one step: in closed form where nothing can touch, else the loop over the
+    smallest static bucket that holds this step's contacts. Static buckets: full, 1/2, 1/4, ... of the
+    capacities, ``scene.loop_buckets`` of them, and none but the full one under MIN_BUCKET_SLOTS; each
+    is one more compiled copy of the loop (~1-2 s of compile time on the 2-core CPU), and under vmap a
+    batched switch runs every branch, so ensembles use one (fluidbed_jax.ensemble)."""
+    if not parts:  # nothing can touch: the substeps' free flight in closed form
+        dt, n_sub, acc_T = b.dt, lay.scene.substeps, b.acc_T
+        x = state.pos.T + dt * state.vel.T + dt * dt * (1.0 + 1.0 / n_sub) / 2.0 * acc_T
+        return x, state.vel.T + dt * acc_T, state.omega.T + dt * b.alpha_T, (), jnp.zeros((lay.N,), state.pos.dtype)
+    caps = [part["valid"].shape[0] for part in parts]
+    sizes = [tuple(math.ceil(cap * BUCKET_RATIO**-k) for cap in caps) for k in range(lay.scene.loop_buckets)]
+    buckets = sorted({sz for k, sz in enumerate(sizes) if k == 0 or sum(sz) >= MIN_BUCKET_SLOTS}, reverse=True)
+    if len(buckets) == 1:
+        return _substeps(lay, kernel, b, state, parts, buckets[0])
+    fits = [functools.reduce(jnp.logical_and, [cnt <= n for cnt, n in zip(counts, sz)]) for sz in buckets[1:]]
+    index = sum(f.astype(jnp.int32) for f in fits)
+    return jax.lax.switch(index, [functools.partial(_substeps, lay, kernel, b, state, parts, sz) for sz in buckets])
+
+
+def _store(like, slot, x):
+    """Contact histories back into their (N, K, ...) or (N, W, ...) arrays, in place. A slot outside
+    this step's list had no contact at its start (an open contact is always close), so its history is
+    already zero; rewriting whole arrays every step would cost ~3 ms at 20 000 spheres."""
+    return like.reshape((like.shape[0] * like.shape[1],) + like.shape[2:]).at[slot].set(x, mode="drop").reshape(like.shape)
 
 
 def make_advance(scene: ParticleScene):
@@ -107,233 +397,59 @@ def make_advance(scene: ParticleScene):
         ext_force: (N, 3) N, held constant over the step (IB force + buoyancy; gravity is added here).
         ext_torque: (N, 3) N m. dt: outer step (s), array or float (traced: no recompilation).
     """
-    N, K = scene.n, scene.max_neighbours
-    W, P, Q = len(scene.walls), scene.max_contacts, scene.max_wall_contacts
-    n_sub, n_c = scene.substeps, scene.contact_substeps
+    lay = _Layout.of(scene)
     box, periodic = scene.box, scene.periodic
-    pairs_on = scene.search != "none" and K > 0 and P > 0
-    walls_on = W > 0 and Q > 0
-    P = P if pairs_on else 0
-    Q = Q if walls_on else 0
-    normals_np, offsets_np = _wall_geometry(scene)
     per = np.asarray(periodic)
-    bounded = ~per
     sg = jax.lax.stop_gradient
-
     # The one-contact kernel lifted over the last axis of (3, C) arrays (structure of arrays).
     kernel = jax.vmap(
-        functools.partial(_contact_kernel, n_c=n_c, box=box, periodic=periodic),
-        in_axes=(1,) * 6 + (0, 0, 0, 0, 1, 1, 1, 0, None),
+        functools.partial(_contact_kernel, n_c=scene.contact_substeps, box=box, periodic=periodic),
+        in_axes=(Body(1, 1, 1, 0), Body(1, 1, 1, 0), 0, History(0, 1, 1, 1), 0, None),
         out_axes=1,
     )
 
-    def rebuild(pos, nbr, hist):
-        new, _, _, bits = cell_list(pos, scene)
-        return new, pos, remap_history(nbr, new, N, *hist), bits
-
     def advance(state: ParticleState, params: ParticleParams, ext_force, ext_torque, dt) -> ParticleState:
-        dtype = state.pos.dtype
-        p = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
-        dt = jnp.asarray(dt, dtype)
-        h = dt / n_sub
-        R = p.radii(N, dtype)
-        m = p.masses(N, dtype)
-        inv_m = 1.0 / m
-        inv_I = 1.0 / (0.4 * m * R * R)
-        acc = jnp.asarray(ext_force, dtype) * inv_m[:, None] + p.gravity[None, :]
-        alpha = jnp.asarray(ext_torque, dtype) * inv_I[:, None]
-        pos = state.pos
-        # Bounds on each sphere's displacement during this step (they only select: no gradient):
-        # s_i = margin dt (u_i + |a_i| dt). u_i = |v_i| + (pi / t_c) delta_i bounds the speed i can reach
-        # from its own motion and the elastic energy of its open contacts (delta_i its largest overlap;
-        # pi / t_c >= the contact frequency), maximised over i and its listed neighbours (a sphere can
-        # be hit and move at a neighbour's speed); the margin factor (default 2) covers further speed-ups
-        # by collisions within the step. A sphere whose path is longer is caught after the step
-        # (missed_contact). The floor (1 % of the largest radius) keeps near-rest packings from
-        # tripping that check.
-        sp = sg(pos)
-        pad = lambda x: jnp.concatenate([x, jnp.zeros((1,) + x.shape[1:], x.dtype)], axis=0)  # noqa: E731
-        R_p, im_p, iI_p = pad(R), pad(inv_m), pad(inv_I)
-        pair_gap = lambda nbr: jnp.sqrt(gathered_distance2(sp, nbr, box, periodic)) - sg(R[:, None] + R_p[nbr])  # noqa: E731
-        speed = jnp.sqrt(jnp.sum(sg(state.vel) ** 2, axis=1))
-        amag = jnp.sqrt(jnp.sum(sg(acc) ** 2, axis=1))
-        overlap = jnp.zeros((N,), dtype)
-        nbr, nbr_pos = state.nbr, state.nbr_pos
-        if pairs_on:
-            gap0 = pair_gap(nbr)  # the current list holds every open contact
-            overlap = jnp.maximum(overlap, jnp.max(jnp.where(nbr < N, -gap0, 0.0), axis=1))
-        if walls_on:
-            normals = jnp.asarray(normals_np, dtype)
-            offsets = jnp.asarray(offsets_np, dtype)
-            wgap0 = sp @ normals.T + offsets[None, :] - sg(R)[:, None]  # (N, W)
-            overlap = jnp.maximum(overlap, jnp.max(-wgap0, axis=1))
-        u = speed + (math.pi * n_sub / (n_c * dt)) * overlap
-        max_overlap = jnp.maximum(state.max_overlap, jnp.max(overlap / (2.0 * sg(R))))
-        floor = 0.01 * scene.radius_max
-        s = jnp.maximum(scene.margin_factor * dt * (jnp.max(u) + jnp.max(amag) * dt), floor)
-        bits = state.overflow | _bit(jnp.max(sg(R)) > scene.radius_max * (1.0 + 1e-12), "radius")
-
+        b = _bodies(lay, state, params, ext_force, ext_torque, dt)
+        sp = sg(state.pos)
+        b = b._replace(R_p=_pad(b.R), im_p=_pad(b.inv_m), iI_p=_pad(b.inv_I))
+        bd = _bounds(lay, state, b, sp)
         hist = (state.age, state.impact, state.spring, state.normal)
-        if pairs_on and scene.search == "cells":
-            disp = jnp.max(safe_norm(minimum_image(sp - nbr_pos, box, periodic)))
-
-            def rebuilt(nbr, hist, gap0):
-                new, nbr_pos, hist, bits = rebuild(sp, nbr, hist)
-                return new, nbr_pos, hist, bits, pair_gap(new)
-
-            nbr, nbr_pos, hist, b, gap0 = jax.lax.cond(
-                disp + s >= 0.5 * scene.skin,
-                rebuilt,
-                lambda nbr, hist, gap0: (nbr, nbr_pos, hist, jnp.zeros((), jnp.int32), gap0),
-                nbr, hist, gap0,
-            )  # fmt: skip
-            bits = bits | b
-
-        local = jnp.maximum(u, jnp.max(pad(u)[nbr], axis=1)) if pairs_on else u
-        s_i = jnp.maximum(scene.margin_factor * dt * (local + amag * dt), floor)  # (N,)
+        nbr, nbr_pos, hist, bits, gap0 = _refresh_list(lay, state, b, bd, sp, hist)
+        local = jnp.maximum(bd.u, jnp.max(_pad(bd.u)[nbr], axis=1)) if lay.pairs_on else bd.u
+        s_i = jnp.maximum(scene.margin_factor * b.dt * (local + bd.amag * b.dt), 0.01 * scene.radius_max)  # (N,)
         n_close = n_wclose = jnp.zeros((), jnp.int32)
-        # Per-step contact list: pairs (j > i) then sphere–wall candidates, each compacted to the front
-        # of its capacity. Fields: ia, ib (body ids; N = the padding row: zero velocity, zero inverse
-        # mass, used for walls), wall (bool), wn/woff (wall plane), e/mu/beta0, valid, history.
-        parts = []
-        if pairs_on:
-            ids = jnp.arange(N, dtype=jnp.int32)[:, None]
-            upper = (nbr > ids) & (nbr < N)
-            close = upper & (gap0 < s_i[:, None] + pad(s_i)[nbr])
-            n_close = jnp.sum(close, dtype=jnp.int32)
-            bits = bits | _bit(n_close > P, "max_contacts")
-            (slot,) = jnp.nonzero(close.reshape(-1), size=P, fill_value=N * K)
-            valid = jnp.arange(P) < jnp.minimum(n_close, P)
-            get = lambda x: x.reshape((N * K,) + x.shape[2:]).at[slot].get(mode="fill", fill_value=0)  # noqa: E731
-            one = jnp.ones((P,), dtype)
-            parts.append(dict(
-                ia=jnp.where(valid, slot // K, N).astype(jnp.int32),
-                ib=jnp.where(valid, nbr.reshape(-1).at[slot].get(mode="fill", fill_value=N), N).astype(jnp.int32),
-                wall=jnp.zeros((P,), bool), wn=jnp.zeros((3, P), dtype), woff=jnp.zeros((P,), dtype),
-                e=p.restitution * one, mu=p.friction * one, beta0=p.tangential_restitution * one, valid=valid,
-                hist=(get(hist[0]),) + tuple(get(x).T for x in hist[1:]),
-            ))  # fmt: skip
-        if walls_on:
-            wclose = wgap0 < s_i[:, None]
-            n_wclose = jnp.sum(wclose, dtype=jnp.int32)
-            bits = bits | _bit(n_wclose > Q, "max_wall_contacts")
-            (wslot,) = jnp.nonzero(wclose.reshape(-1), size=Q, fill_value=N * W)
-            wvalid = jnp.arange(Q) < jnp.minimum(n_wclose, Q)
-            wf = jnp.where(wvalid, wslot % W, 0).astype(jnp.int32)
-            wn = normals[wf].T
-            wget = lambda x: x.reshape((N * W,) + x.shape[2:]).at[wslot].get(mode="fill", fill_value=0)  # noqa: E731
-            one = jnp.ones((Q,), dtype)
-            parts.append(dict(
-                ia=jnp.where(wvalid, wslot // W, N).astype(jnp.int32), ib=jnp.full((Q,), N, jnp.int32),
-                wall=jnp.ones((Q,), bool), wn=wn, woff=offsets[wf],
-                e=p.wall_restitution * one, mu=p.wall_friction * one, beta0=p.wall_tangential_restitution * one,
-                valid=wvalid, hist=(wget(state.wall_age), wget(state.wall_impact).T, wget(state.wall_spring).T, wn),
-            ))  # fmt: skip
-
-        # Substeps in structure-of-arrays layout: (3, N) state, (k, C) contact arrays.
-        acc_T, alpha_T = acc.T, alpha.T
-        padT = lambda x: jnp.concatenate([x, jnp.zeros((3, 1), x.dtype)], axis=1)  # noqa: E731
-
-        def run(sizes):
-            """The substep loop over the first ``sizes[k]`` slots of each part (the valid ones are in front)."""
-            heads = [jax.tree.map(lambda a: a[..., :n], part) for part, n in zip(parts, sizes)]
-            c = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=-1), *heads)
-            ia, ib, wall = c["ia"], c["ib"], c["wall"]
-            Ra, Rb = R_p[ia], R_p[ib]
-            # Per-contact constants, computed once per step (not per substep).
-            inv_mass = jnp.where(c["valid"], im_p[ia] + im_p[ib], 1.0)
-            coef = contact_coefficients(c["e"], c["mu"], c["beta0"], inv_mass, Ra * Ra * iI_p[ia] + Rb * Rb * iI_p[ib], h, n_c)
-
-            def substep(_, carry):
-                x, v, w, hc, path = carry  # (3, N) each
-                # Index N (padding; the body b of a wall contact) reads a zero column, and its forces go
-                # to a column that is dropped. (Measured: this (3, N) layout beats row-packed (N, 9)
-                # gathers/scatters by ~20 % at 500-7 000 spheres.)
-                xp, vp, wp = padT(x), padT(v), padT(w)
-                xa = xp[:, ia]
-                foot = xa - (dot3(c["wn"], xa) + c["woff"])[None, :] * c["wn"]  # a's foot point on its wall
-                xb = jnp.where(wall[None, :], foot, xp[:, ib])
-                out = kernel(xa, xb, vp[:, ia], vp[:, ib], wp[:, ia], wp[:, ib], Ra, Rb, c["valid"], *hc, coef, h)
-                F, Ta, Tb = out[0:3], out[3:6], out[6:9]
-                hc = (out[9].astype(jnp.int32), out[10:13], out[13:16], out[16:19])
-                f = jnp.zeros((3, N + 1), dtype).at[:, ia].add(F).at[:, ib].add(-F)
-                tau = jnp.zeros((3, N + 1), dtype).at[:, ia].add(Ta).at[:, ib].add(Tb)
-                v = v + h * (acc_T + f[:, :N] * inv_m[None, :])
-                w = w + h * (alpha_T + tau[:, :N] * inv_I[None, :])
-                x = x + h * v
-                path = path + h * jnp.sqrt(sg(v[0] ** 2 + v[1] ** 2 + v[2] ** 2))  # bounds every displacement
-                return x, v, w, tuple(hc), path
-
-            init = (pos.T, state.vel.T, state.omega.T, c["hist"], jnp.zeros((N,), dtype))
-            x, v, w, hc, path = jax.lax.fori_loop(0, n_sub, substep, init)
-            out, start = [], 0
-            for part, n in zip(parts, sizes):
-                full = part["valid"].shape[0]
-                out.append(tuple(
-                    jnp.concatenate([a[..., start : start + n], jnp.zeros(a.shape[:-1] + (full - n,), a.dtype)], axis=-1)
-                    for a in hc
-                ))  # fmt: skip
-                start += n
-            return x, v, w, tuple(out), path
-
-        caps = [part["valid"].shape[0] for part in parts]
-        counts = ([n_close] if pairs_on else []) + ([n_wclose] if walls_on else [])
-        if not parts:  # nothing can touch: the substeps' free flight in closed form
-            hists, path = (), jnp.zeros((N,), dtype)
-            x = pos.T + dt * state.vel.T + dt * dt * (1.0 + 1.0 / n_sub) / 2.0 * acc_T
-            v = state.vel.T + dt * acc_T
-            w = state.omega.T + dt * alpha_T
-        else:
-            # Static buckets (full, 1/2, 1/4, ... of the capacities, ``scene.loop_buckets`` of them, and
-            # none but the full one under MIN_BUCKET_SLOTS): the loop runs over the smallest that holds
-            # this step's contacts, so its cost follows the contacts present, not the capacity. Each
-            # bucket is one more compiled copy of the loop (~1-2 s of compile time on the 2-core CPU).
-            # Under vmap a batched switch runs every branch, so ensembles use one (fluidbed_jax.ensemble).
-            sizes = [tuple(math.ceil(cap * BUCKET_RATIO**-b) for cap in caps) for b in range(scene.loop_buckets)]
-            buckets = sorted({sz for b, sz in enumerate(sizes) if b == 0 or sum(sz) >= MIN_BUCKET_SLOTS}, reverse=True)
-            if len(buckets) == 1:
-                x, v, w, hists, path = run(buckets[0])
-            else:
-                fits = [functools.reduce(jnp.logical_and, [cnt <= n for cnt, n in zip(counts, sz)]) for sz in buckets[1:]]
-                index = sum(f.astype(jnp.int32) for f in fits)
-                x, v, w, hists, path = jax.lax.switch(index, [functools.partial(run, sz) for sz in buckets])
+        parts, counts = [], []
+        if lay.pairs_on:
+            part, slot, n_close, bits = _pair_list(lay, b, nbr, gap0, s_i, hist, bits)
+            parts.append(part), counts.append(n_close)
+        if lay.walls_on:
+            part, wslot, n_wclose, bits = _wall_list(lay, state, b, bd, s_i, bits)
+            parts.append(part), counts.append(n_wclose)
+        b = b._replace(acc_T=b.acc.T, alpha_T=b.alpha.T)
+        x, v, w, hists, path = _move(lay, kernel, b, state, parts, counts)
         pos1, vel, omega = x.T, v.T, w.T
-
         # No contact can have been missed if no sphere's path in this step was longer than its s_i.
         bits = bits | _bit(jnp.any(path > s_i), "missed_contact")
         hists = list(hists)
-        if pairs_on:
+        if lay.pairs_on:
             ph = hists.pop(0)
-            # In place: a slot outside this step's list had no contact at its start (an open contact is
-            # always close), so its history is already zero; rewriting whole (N, K, 3) arrays every step
-            # would cost ~3 ms at 20 000 spheres.
-            def put(x, like):
-                return like.reshape((N * K,) + like.shape[2:]).at[slot].set(x, mode="drop").reshape(like.shape)
-
-            hist = (put(ph[0], hist[0]),) + tuple(put(x.T, like) for x, like in zip(ph[1:], hist[1:]))
+            hist = (_store(hist[0], slot, ph[0]),) + tuple(_store(like, slot, x.T) for x, like in zip(ph[1:], hist[1:]))
             if scene.search == "cells":
                 disp = jnp.max(safe_norm(minimum_image(sg(pos1) - nbr_pos, box, periodic)))
                 bits = bits | _bit(disp >= 0.5 * scene.skin, "stale_list")
-        if walls_on:
+        wall_age, wall_impact, wall_spring = state.wall_age, state.wall_impact, state.wall_spring
+        if lay.walls_on:
             wh = hists.pop(0)
-            def wput(x, like):
-                return like.reshape((N * W,) + like.shape[2:]).at[wslot].set(x, mode="drop").reshape(like.shape)
-
-            wall_age = wput(wh[0], state.wall_age)
-            wall_impact, wall_spring = wput(wh[1].T, state.wall_impact), wput(wh[2].T, state.wall_spring)
-        else:
-            wall_age, wall_impact, wall_spring = state.wall_age, state.wall_impact, state.wall_spring
-
-        pos = pos1
-        L = row(jnp.asarray(box, dtype), 2)
-        outside = jnp.any(row(bounded, 2) & ((pos < 0) | (pos > L)), axis=1)
-        if any(periodic):
-            pos = jnp.where(row(per, 2), jnp.mod(pos, L), pos)
+            wall_age = _store(state.wall_age, wslot, wh[0])
+            wall_impact, wall_spring = _store(state.wall_impact, wslot, wh[1].T), _store(state.wall_spring, wslot, wh[2].T)
+        L = row(jnp.asarray(box, pos1.dtype), 2)
+        outside = jnp.any(row(~per, 2) & ((pos1 < 0) | (pos1 > L)), axis=1)
+        pos = jnp.where(row(per, 2), jnp.mod(pos1, L), pos1) if any(periodic) else pos1
         return ParticleState(
             pos=pos, vel=vel, omega=omega, nbr=nbr, nbr_pos=nbr_pos, age=hist[0], impact=hist[1], spring=hist[2],
             normal=hist[3], wall_age=wall_age, wall_impact=wall_impact, wall_spring=wall_spring,
             escaped=state.escaped | outside, overflow=bits, contacts=jnp.stack([n_close, n_wclose]),
-            max_overlap=max_overlap,
+            max_overlap=bd.max_overlap,
         )  # fmt: skip
 
     return advance
