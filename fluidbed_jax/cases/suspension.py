@@ -100,16 +100,14 @@ def _series_chunk(scene, n):
 
 
 def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, dt=0.0, kernel="roma3", scheme="carried",
-               retraction=-1.0, mdf=1, precision="float32", u_dt_over_h=0.0):
+               retraction=-1.0, mdf=1, precision="float32", u_dt_over_h=0.0, keep_positions=False):
+    """The case (module docstring). ``keep_positions``: the result also holds ``positions``, the sphere
+    centres (m) after each chunk, ``(chunks, M, 3)``, and ``positions_time`` (s), for freezing the
+    suspension's configurations into static arrays (``benchmarks/suspension_frozen.py``)."""
     from ..api import initial_state, load_config, params_from_config, scene_from_config
     from ..closures import beetstra, tang, tenneti
 
-    if not 0.0 < phi <= 0.5:
-        raise ValueError(f"--phi {phi}: must be in (0, 0.5]")
-    if not 0.0 < re <= 300.0:
-        raise ValueError(f"--re {re}: must be in (0, 300]")
-    if not 2 <= spheres <= 2000:
-        raise ValueError(f"--spheres {spheres}: must be in [2, 2000]")
+    _check_state(phi, re, spheres)
     if dt and u_dt_over_h:
         raise ValueError(f"--dt {dt} and --u-dt-over-h {u_dt_over_h}: give one of them")
     if u_dt_over_h:
@@ -141,9 +139,11 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
     compiled = run.lower(state, params).compile()
     t_compile = _now() - t0
     t0 = _now()
-    series = []
+    series, kept = [], []
     for k in range(steps // chunk):
         state, s = compiled(state, params)
+        if keep_positions:
+            kept.append(np.asarray(state.particles.pos))
         s = np.asarray(s)
         if not np.all(np.isfinite(s)):
             raise RuntimeError(f"suspension: non-finite force or velocity in steps {k * chunk}..{(k + 1) * chunk}")
@@ -166,7 +166,7 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
     # standard error of the force mean from 8 batch means of the averaging window
     batches = np.array_split(fz, 8)
     se = float(np.std([b.mean() for b in batches], ddof=1) / math.sqrt(8)) * eps / norm
-    return result(
+    out = result(
         "suspension",
         {"phi": phi, "re": re, "d_over_dx": float(D / cfg.spacing[0]), "cells": cfg.domain.cells[0], "spheres": spheres,
          "seed": seed, "time": steps * dt, "dt": dt, "steps": steps, "kernel": kernel, "scheme": scheme, "retraction": cfg.ib.retraction, "mdf": mdf,
@@ -180,6 +180,20 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
         {f"F_relative_{k}": F / v - 1.0 for k, v in refs.items()},
         wall,
     )
+    if keep_positions:
+        out["positions"] = np.stack(kept)
+        out["positions_time"] = dt * chunk * np.arange(1, len(kept) + 1)
+        out["F_chunks"] = eps * s[:, 0].reshape(-1, chunk).mean(axis=1) / norm  # F of each chunk, as ``F``
+    return out
+
+
+def _check_state(phi, re, spheres):
+    if not 0.0 < phi <= 0.5:
+        raise ValueError(f"--phi {phi}: must be in (0, 0.5]")
+    if not 0.0 < re <= 300.0:
+        raise ValueError(f"--re {re}: must be in (0, 300]")
+    if not 2 <= spheres <= 2000:
+        raise ValueError(f"--spheres {spheres}: must be in [2, 2000]")
 
 
 def _now():
