@@ -109,6 +109,21 @@ def _channel(N):
     return np.asarray(s.vel[2])[0, :, round(5 * N)], np.asarray(s.p)[0], h, H, U
 
 
+def test_channel_profile_and_pressure_gradient_at_eight_cells():
+    """The default suite's inflow/outflow check on the velocity profile: the channel at 8 cells across
+    its height against plane Poiseuille, w = (3/2) U (1 - eta^2) and dp/dz = -12 mu U / H^2. The
+    scheme is second order (the slow test below: orders 1.7-2.3), its error at h = H/8 is
+    ~2 (h/H)^2 = 0.031; measured 0.022 (profile) and 0.030 (gradient). A wrong viscosity moves the
+    gradient by its factor, a first-order wall or outflow treatment the profile by ~h/H = 0.12."""
+    N = 8
+    w, p, h, H, U = _channel(N)
+    eta = 2 * (np.arange(N) + 0.5) * h / H - 1
+    assert np.max(np.abs(w - 1.5 * U * (1 - eta**2))) / U < 2 * (h / H) ** 2
+    G = -12 * (U * H) * U / H**2
+    dpdz = (p[:, 5 * N].mean() - p[:, 4 * N].mean()) / (N * h)
+    assert abs(dpdz / G - 1) < 1.1 * 2 * (h / H) ** 2
+
+
 @pytest.mark.slow
 def test_channel_develops_poiseuille_at_second_order_with_zero_outflow_pressure():
     """Downstream of the uniform inflow the channel flow is plane Poiseuille, w = (3/2) U (1 - eta^2),
