@@ -113,7 +113,7 @@ def test_channel_profile_and_pressure_gradient_at_eight_cells():
     """The default suite's inflow/outflow check on the velocity profile: the channel at 8 cells across
     its height against plane Poiseuille, w = (3/2) U (1 - eta^2) and dp/dz = -12 mu U / H^2. The
     scheme is second order (the slow test below: orders 1.7-2.3), its error at h = H/8 is
-    ~2 (h/H)^2 = 0.031; measured 0.022 (profile) and 0.030 (gradient). A wrong viscosity moves the
+    ~2 (h/H)^2 = 0.031; measured 0.022 (profile) and 0.0303 = 2 / (N^2 + 2) (gradient). A wrong viscosity moves the
     gradient by its factor, a first-order wall or outflow treatment the profile by ~h/H = 0.12."""
     N = 8
     w, p, h, H, U = _channel(N)
@@ -121,7 +121,7 @@ def test_channel_profile_and_pressure_gradient_at_eight_cells():
     assert np.max(np.abs(w - 1.5 * U * (1 - eta**2))) / U < 2 * (h / H) ** 2
     G = -12 * (U * H) * U / H**2
     dpdz = (p[:, 5 * N].mean() - p[:, 4 * N].mean()) / (N * h)
-    assert abs(dpdz / G - 1) < 1.1 * 2 * (h / H) ** 2
+    assert abs(dpdz / G - 1) < 2 * (h / H) ** 2  # the discrete solution's error is 2 / (N^2 + 2)
 
 
 @pytest.mark.slow

@@ -38,7 +38,6 @@ from jax.sharding import PartitionSpec
 from .._fusion import materialised
 from ..grid import Grid, boundary
 from ..layout import MESH_AXIS, active
-from . import host
 from .kernels import kernel as _kernel
 
 
@@ -82,6 +81,8 @@ TRANSFERS = ("xla", "host")
 def resolve_transfer(transfer: str) -> str:
     """The transfer a step uses: ``"host"`` (the compiled loops of :mod:`fluidbed_jax.ib.host`) only
     where asked for, on a CPU backend and outside a device split; ``"xla"`` otherwise."""
+    from . import host  # lazy: importing the package does not load numba
+
     if transfer not in TRANSFERS:
         raise ValueError(f"IB transfer {transfer!r}; allowed: {', '.join(TRANSFERS)}")
     if transfer == "host" and not host.HAVE_NUMBA:
@@ -294,6 +295,8 @@ def _xla_spread_padded(grid: Grid, kernel: str, pshapes, values, X):
 
 
 def _host_transfers(grid: Grid, st: MarkerSupport):
+    from . import host  # lazy: importing the package does not load numba
+
     return host.transfers(grid, st.kernel, _padded_shapes(grid, st.width), (_xla_interp_padded, _xla_spread_padded))
 
 
