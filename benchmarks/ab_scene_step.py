@@ -1,16 +1,20 @@
 """The step of a config's scene at two revisions of the code, side by side in one process.
 
     python benchmarks/ab_scene_step.py --old-rev REV [--config configs/demo.toml ...] [--steps 5] [--rounds 7]
-        [--rename OLD_PATH=NEW_PATH ...]
+        [--rename OLD=NEW ...]
 
 For each config, the old revision's ``fluidbed_jax`` (extracted by ``git archive`` and imported
 under another name) and the working tree's build the scene, initial state, parameters and step
 from the same config; both steps are traced (their jaxprs compared as text: equal text means the
 same computation, so a refactor that leaves it equal cannot change speed or results), compiled as a
 ``lax.scan`` of ``--steps`` steps, run from the same state and timed interleaved, one call of each
-per round. The final states are compared field by field, matched by their pytree key paths (a field
-renamed or moved between the revisions is matched by ``--rename OLD_PATH=NEW_PATH``, the paths as
-printed); every field must be matched, of the same shape and dtype, and bitwise equal. Prints per
+per round. The final states are compared field by field, matched through the checkpoint name map
+(:attr:`fluidbed_jax.models.AbstractModel.checkpoint_fields`): a revision with the map names its
+fields by it; an older one names them by key path, which the working tree's map translates as a
+restart of its checkpoint would (:func:`fluidbed_jax.models.key_path_names`). Leaves outside the
+map (a model's derived fields) are matched by key path, prefixed ``derived:``; ``--rename
+OLD=NEW`` matches any other pair, the names as printed. Every field must be matched, of the same
+shape and dtype, and bitwise equal. Prints per
 config the compile times, the median ms/step of each, the median and the quartiles of the
 per-round ratios old / new, and the comparison; appends them to
 ``benchmarks/results/ab_scene_step.jsonl``. Exit status 1 when a field is unmatched or differs.
@@ -48,14 +52,47 @@ def build(pkg: str, config: str, steps: int):
     return compiled, state, params, jaxpr, time.perf_counter() - t0
 
 
-def compare_states(new, old, rename: dict) -> dict:
-    """Field-by-field comparison of two final states: ``unmatched`` (paths of either state without a
-    partner, after ``rename`` maps old paths to new ones), ``mismatched`` (shape or dtype), and per
+def named_fields(state, pkg: str = "fluidbed_jax") -> dict:
+    """Every leaf of a state by its checkpoint name (see the module's docstring), as numpy arrays."""
+    from fluidbed_jax import models as new_models
+
+    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
+    by_path = {jax.tree_util.keystr(k, simple=True, separator="_"): np.asarray(v) for k, v in leaves}
+    try:
+        models = importlib.import_module(pkg + ".models")
+    except ModuleNotFoundError:
+        models = None
+    if _kind_of(state) is None:  # a plain pytree: its key paths
+        return by_path
+    if models is not None and hasattr(models, "checkpoint_arrays"):
+        model = models.model_of_state(state)
+        named = {k: np.asarray(v) for k, v in models.checkpoint_arrays(model, state).items()}
+        legacy = {old: stable for old, stable in models.key_path_names(model).items()}
+    else:  # key paths, translated by today's map
+        legacy = new_models.key_path_names(new_models.MODELS[_kind_of(state)])
+        named = {legacy[k]: v for k, v in by_path.items() if k in legacy}
+    named.update({"derived:" + k: v for k, v in by_path.items() if k not in legacy})
+    return named
+
+
+def _kind_of(state) -> str | None:
+    """The working tree's model name for a state of either revision (by its class name), or ``None``."""
+    from fluidbed_jax import models as new_models
+
+    for m in new_models.MODELS.values():
+        if m.state_type.__name__ == type(state).__name__:
+            return m.name
+    return None
+
+
+def compare_states(new, old, rename: dict, old_pkg: str = "fluidbed_jax") -> dict:
+    """Field-by-field comparison of two final states: ``unmatched`` (names of either state without a
+    partner, after ``rename`` maps old names to new ones), ``mismatched`` (shape or dtype), and per
     matched field whether it is bitwise equal and its largest absolute difference."""
-    named = [{jax.tree_util.keystr(k): np.asarray(v) for k, v in jax.tree_util.tree_flatten_with_path(s)[0]} for s in (new, old)]
+    named = [named_fields(new), named_fields(old, old_pkg)]
     unknown = sorted(set(rename) - set(named[1]))
     if unknown:
-        raise ValueError(f"--rename {unknown}: not key paths of the old state (they are {sorted(named[1])})")
+        raise ValueError(f"--rename {unknown}: not field names of the old state (they are {sorted(named[1])})")
     old_named = {rename.get(k, k): v for k, v in named[1].items()}
     # two old fields renamed onto one path: neither is matched
     clash = {k for k in old_named if sum(rename.get(o, o) == k for o in named[1]) > 1}
@@ -89,13 +126,13 @@ def main(argv=None):
     ap.add_argument("--config", nargs="+", default=["configs/demo.toml"])
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=7)
-    ap.add_argument("--rename", nargs="+", default=[], metavar="OLD_PATH=NEW_PATH",
-                    help="a state field's key path at the old revision and at the new one")
+    ap.add_argument("--rename", nargs="+", default=[], metavar="OLD=NEW",
+                    help="a state field's name at the old revision and at the new one")
     a = ap.parse_args(argv)
     try:
         rename = dict(item.split("=", 1) for item in a.rename)
     except ValueError:
-        ap.error(f"--rename {a.rename}: each item is OLD_PATH=NEW_PATH")
+        ap.error(f"--rename {a.rename}: each item is OLD=NEW")
     if len(set(rename.values())) != len(rename):
         ap.error(f"--rename {a.rename}: two old paths renamed onto one new path")
     ok = True
@@ -107,7 +144,7 @@ def main(argv=None):
             old_c, st_o, pa_o, old_jx, old_compile = build(old, config, a.steps)
             s_new, _ = _timed(new_c, st, pa)
             s_old, _ = _timed(old_c, st_o, pa_o)
-            cmp = compare_states(s_new, s_old, rename)
+            cmp = compare_states(s_new, s_old, rename, old)
             ok &= cmp["ok"]
             t_new, t_old, ratio = [], [], []
             for _ in range(a.rounds):

@@ -41,17 +41,16 @@ def main(argv=None):
     # the parameters a restart steps with (the clock origin included, if run.dt changed during the run)
     cfg, scene, state0, params0 = checkpoint_state(a.run, {"run.precision": "float64"}, with_params=True)
     step = make_step(scene)
-    leaves = _leaves_of(cfg, a.key, [a.key])
+    leaves = _leaves_of(cfg, a.key, [a.key], scene.model)
     scale = PARAMETERS[a.key].scale
     theta0 = float(leaves(params0)[0]) / scale
-    grid = scene.grid
 
     def series(theta):
         p = eqx.tree_at(leaves, params0, [jnp.broadcast_to(theta * scale, jnp.shape(x)).astype(jnp.result_type(x)) for x in leaves(params0)])
 
         def body(s, _):
             s = step(s, p)
-            return s, diagnostics(s, p, grid)[a.objective]
+            return s, diagnostics(s, p, scene)[a.objective]
 
         return jax.lax.scan(body, state0, None, length=a.steps)[1]
 

@@ -14,13 +14,11 @@ F(phi, Re); appends the rows to ``benchmarks/results/suspension_frozen.jsonl``.
 
 import argparse
 import json
-import math
 from pathlib import Path
 
-import numpy as np
 
 from fluidbed_jax.cases import suspension
-from fluidbed_jax.cases._arrays import steady_periodic
+from fluidbed_jax.cases.suspension import frozen_drag
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,23 +36,15 @@ def main():
     a = ap.parse_args()
     r = suspension(phi=a.phi, re=a.re, d_over_dx=a.d_over_dx, spheres=a.spheres, seed=a.seed, time=a.time,
                    keep_positions=True)
-    par, beetstra = r["params"], r["reference"]["beetstra"]
-    L, n, t = par["box_over_d"], par["cells"], r["positions_time"]
-    mu = 1.0 / a.re  # the static solver's units: d = 1, rho = 1, U = 1
     rows = []
     for at in a.at:
-        k = int(np.argmin(np.abs(t - at)))
-        x = (r["positions"][k][:, [2, 0, 1]] / 1e-3) % L  # the suspension flows along z, the solver along x
-        st = steady_periodic(x, 0.5, (L, L, L), (n, n, n), density=1.0, viscosity=mu, velocity=1.0, kernel=par["kernel"],
-                             retraction=par["retraction"], iterations=par["mdf"], scheme=par["scheme"], dtype=par["precision"],
-                             tol=1e-4, cfl=0.25)
-        static = (1.0 - a.phi) * st["force_mean"] / (3.0 * math.pi * mu) / beetstra
-        near = np.abs(t - 0.5 * (t[1] - t[0]) - t[k]) <= a.window  # chunk centres within the window
-        moving = float(np.mean(r["F_chunks"][near])) / beetstra
-        rows.append({"phi": a.phi, "re": a.re, "d_over_dx": par["d_over_dx"], "spheres": a.spheres, "seed": a.seed,
-                     "t": float(t[k]), "window_s": a.window, "static_over_beetstra": static, "moving_over_beetstra": moving,
-                     "moving_run_mean_over_beetstra": r["measured"]["F"] / beetstra, "converged": st["converged"]})
-        print(f"t = {t[k]:.3f} s: frozen static {static:.3f}, moving (±{a.window:g} s) {moving:.3f} x Beetstra")
+        f = frozen_drag(r, at, a.window)
+        rows.append({"phi": a.phi, "re": a.re, "d_over_dx": r["params"]["d_over_dx"], "spheres": a.spheres, "seed": a.seed,
+                     "t": f["t"], "window_s": a.window, "static_over_beetstra": f["static_over_beetstra"],
+                     "moving_over_beetstra": f["moving_over_beetstra"],
+                     "moving_run_mean_over_beetstra": r["measured"]["F"] / r["reference"]["beetstra"], "converged": f["converged"]})
+        print(f"t = {f['t']:.3f} s: frozen static {f['static_over_beetstra']:.3f}, moving (±{a.window:g} s) "
+              f"{f['moving_over_beetstra']:.3f} x Beetstra")
     with open(ROOT / "benchmarks" / "results" / "suspension_frozen.jsonl", "a") as f:
         for row in rows:
             f.write(json.dumps(row) + "\n")

@@ -209,6 +209,7 @@ def plan_dict(cfg) -> dict:
     from .fluid.poisson import default_poisson_method
     from .grid import Grid
     from .ib import KERNELS, auto_marker_count
+    from .models import model_for_config
 
     g = Grid(tuple(cfg.domain.cells), tuple(cfg.domain.size), cfg.bc)
     poisson = cfg.numerics.poisson if cfg.numerics.poisson != "auto" else default_poisson_method(g)
@@ -221,9 +222,7 @@ def plan_dict(cfg) -> dict:
     pt = cfg.particles
     plan = {
         "name": cfg.run.name,
-        "scene": "cfd-dem (unresolved: volume-averaged gas on the cells, closure drag)" if cfg.is_cfd_dem else
-                 ("granular" if not fluid else "fluid") if pt.count == 0 or not fluid else
-                 ("bed (free spheres)" if pt.motion == "free" else f"{pt.motion} spheres"),
+        "scene": model_for_config(cfg).describe(cfg),
         "cells": list(g.shape),
         "n_cells": g.n_cells if fluid else 0,
         "spacing_m": list(g.spacing),

@@ -25,14 +25,14 @@ import xarray as xr
 
 from .config import Config, ConfigError
 from .driver import final
+from .models import model_for_config
 from .scene import (
     initial_state,
     make_step,
-    model_of,
     params_from_config,
     scene_from_config,
 )
-from .sensitivity import PARAMETERS
+from .sensitivity import allowed_keys
 from .simulate import scene_diagnostics
 
 START_KEYS = ("particles.seed",)
@@ -44,11 +44,11 @@ def _check_members(cfg: Config, members: dict) -> int:
     sizes = {k: len(v) for k, v in members.items()}
     if len(set(sizes.values())) != 1:
         raise ConfigError(f"ensemble keys must list the same number of values; got {sizes}")
-    kind = model_of(scene_from_config(cfg)).name
+    model = model_for_config(cfg)
+    kind = model.name
     for key in members:
-        par = PARAMETERS.get(key)
-        if key not in START_KEYS and (par is None or kind not in par.models):
-            allowed = [k for k, p in PARAMETERS.items() if kind in p.models] + list(START_KEYS)
+        if key not in START_KEYS and key not in model.differentiable:
+            allowed = allowed_keys(model) + list(START_KEYS)
             raise ConfigError(f"ensemble key {key!r}: not a parameter or start of a {kind} run; allowed: {', '.join(allowed)}")
     return next(iter(sizes.values()))
 
@@ -71,7 +71,7 @@ def member_inputs(cfg: Config, members: dict):
     return scene, stack(states), stack(params)
 
 
-def _check_members_ok(states, diags: dict, step: int) -> None:
+def _check_members_ok(model, states, diags: dict, step: int) -> None:
     """Stop on what the run driver stops on: non-finite diagnostics, capacity overflow, escapes."""
     from .simulate import SimulationError
 
@@ -79,7 +79,7 @@ def _check_members_ok(states, diags: dict, step: int) -> None:
     if bad:
         members = sorted({int(i) for name in bad for i in np.nonzero(~np.isfinite(diags[name]))[0]})
         raise SimulationError(f"ensemble step {step}: non-finite {', '.join(bad)} in member(s) {members}")
-    ps = getattr(states, "particles", None)
+    ps = model.particle_state(states)
     if ps is not None:
         over = np.nonzero(np.asarray(ps.overflow) != 0)[0]
         if over.size:
@@ -93,7 +93,7 @@ def _check_members_ok(states, diags: dict, step: int) -> None:
 def _one_bucket(scene):
     """The scene with the collision resolver's substep loop compiled at one size: under vmap a switch
     on a per-member index runs every branch, so the smaller buckets would only add work."""
-    ps = getattr(scene, "particles", None)
+    ps = scene.particles
     if ps is None or ps.loop_buckets == 1:
         return scene
     return dataclasses.replace(scene, particles=dataclasses.replace(ps, loop_buckets=1))
@@ -137,7 +137,7 @@ def run_ensemble(cfg: Config, members: dict, steps: int | None = None, every: in
     for c in range(n // k):
         states, d = compiled(states, params)
         series.append({name: np.asarray(x) for name, x in d.items()})
-        _check_members_ok(states, series[-1], (c + 1) * k)
+        _check_members_ok(scene.model, states, series[-1], (c + 1) * k)
     wall = _time.perf_counter() - t0
     names = list(series[0])
     steps_kept = k * np.arange(1, n // k + 1)

@@ -42,12 +42,14 @@ CONTINUE = Verdict("continue")
 class Chunk:
     """One chunk's outcome, as the guards read it.
 
+    ``model``: the scene's model (:mod:`fluidbed_jax.models`), which finds the particle state;
     ``bad``: the fields that went non-finite; ``diagnostics``: the end state's (``None`` if ``bad``);
     ``replay_nonfinite`` and ``replay_cfl``: step-by-step replays from ``old`` that find the first bad
     step (:func:`fluidbed_jax.simulate._find_bad_step`, ``_find_cfl_step``); ``redo``: how often this
     chunk was already redone, ``max_redo`` how often it may be.
     """
 
+    model: object
     old: object
     new: object
     params: object
@@ -63,7 +65,7 @@ class Chunk:
 
     @property
     def particles(self):
-        return getattr(self.new, "particles", None)
+        return self.model.particle_state(self.new)
 
     @property
     def overflowed(self) -> bool:

@@ -189,18 +189,23 @@ def append_snapshot(path: Path, time: float, step: int, vel, p, particles: dict 
         _append(f, SNAPSHOT_DIM, vals)
 
 
-# Checkpoint field names are the state pytree's key paths joined by "_" (``fluid_vel_0``,
-# ``particles_pos``, ``force``). Renaming a state field renames its checkpoint field, so each file
-# records its CHECKPOINT_FORMAT and CHECKPOINT_RENAMES[k] maps the names of format k to those of
-# format k + 1: a rename in the code bumps the format and adds its old -> new names here, and
-# every earlier file still restarts. Files without the attribute are format 0.
-# CHECKPOINT_ADDED[k] names the state fields (by the last part of their name) that format k + 1
-# added; a restart from an earlier file starts them from the config's initial state.
-CHECKPOINT_FORMAT = 3
+# Checkpoint field names are stable names that each model maps to its state's fields
+# (:attr:`fluidbed_jax.models.AbstractModel.checkpoint_fields`: ``u``, ``p``, ``sphere_position``,
+# ``contact_spring``, ...): renaming or moving a state field in the code leaves the file format
+# alone. Each file records its CHECKPOINT_FORMAT; CHECKPOINT_RENAMES[k] maps the names of format k
+# to those of format k + 1 where a stable name changes, so every earlier file still restarts. Files
+# without the attribute are format 0. Formats up to KEY_PATH_FORMAT named the fields by the state
+# pytree's key paths joined by "_" (``fluid_vel_0``, ``particles_pos``); a restart maps them to
+# the stable names through the model (:func:`fluidbed_jax.models.key_path_names`).
+# CHECKPOINT_ADDED[k] names the fields (stable names) that format k + 1 added; a restart from an
+# earlier file starts them from the config's initial state.
+CHECKPOINT_FORMAT = 4
+KEY_PATH_FORMAT = 3
 CHECKPOINT_RENAMES: dict[int, dict[str, str]] = {
     0: {},  # format 1 only starts recording the format; the names are those of format 0
     1: {},
     2: {},
+    3: {},  # format 4: stable names from the models' maps instead of key paths (see above)
 }
 CHECKPOINT_ADDED: dict[int, tuple[str, ...]] = {
     0: (),
@@ -208,11 +213,12 @@ CHECKPOINT_ADDED: dict[int, tuple[str, ...]] = {
     # the IB markers' last force per unit mass (the carried scheme's memory); a restart of an
     # older file starts it from zero, as a new run does
     2: ("marker_force",),
+    3: (),
 }
 
 
 def fields_added_since(fmt: int) -> tuple[str, ...]:
-    """Name suffixes of the state fields a checkpoint of format ``fmt`` lacks by design."""
+    """Stable names of the state fields a checkpoint of format ``fmt`` lacks by design."""
     return sum((CHECKPOINT_ADDED[k] for k in range(fmt, CHECKPOINT_FORMAT)), ())
 
 

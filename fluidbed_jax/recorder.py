@@ -5,35 +5,22 @@ from __future__ import annotations
 
 import json
 
-import jax
-
 from . import io
-from .scene import Scene, clock, fluid_of, particles_of
+from .models import Scene, checkpoint_arrays, clock, fluid_of, model_of_state
 
 # the particle scene's capacities, recorded with each checkpoint: a restart rebuilds the scene with them
 SCENE_CAPACITIES = ("skin", "max_neighbours", "cell_capacity", "max_contacts", "max_wall_contacts", "margin_factor")
 
 
-def _leaf_name(path) -> str:
-    return jax.tree_util.keystr(path, simple=True, separator="_")
-
-
 def state_arrays(state) -> dict:
-    """Every leaf of a state by its path name (e.g. ``fluid_vel_0``): the checkpoint contents."""
-    leaves = jax.tree_util.tree_flatten_with_path(state)[0]
-    return {_leaf_name(path): leaf for path, leaf in leaves}
+    """The checkpoint contents: each stored field of the state's model by its stable name
+    (:attr:`fluidbed_jax.models.AbstractModel.checkpoint_fields`, e.g. ``u``, ``sphere_position``)."""
+    return checkpoint_arrays(model_of_state(state), state)
 
 
 def particle_snapshot(state):
     """The spheres' positions, velocities, spins and, where the state has them, forces and torques."""
-    kin = particles_of(state)
-    if kin is None:
-        return None
-    out = dict(zip(("particle_position", "particle_velocity", "particle_spin"), kin))
-    for name, attr in (("particle_force", "force"), ("particle_torque", "torque")):
-        if getattr(state, attr, None) is not None:
-            out[name] = getattr(state, attr)
-    return out
+    return model_of_state(state).snapshot(state)
 
 
 def scene_attrs(scene: Scene) -> str:
@@ -61,5 +48,5 @@ class Recorder:
             fl = fluid_of(state)
             io.append_snapshot(self.path, t, s, None if fl is None else fl.vel, None if fl is None else fl.p,
                                particles=particle_snapshot(state))
-        io.write_checkpoint(self.path, state_arrays(state), attrs={"particle_scene": scene_attrs(scene),
+        io.write_checkpoint(self.path, checkpoint_arrays(scene.model, state), attrs={"particle_scene": scene_attrs(scene),
                                                                    "clock": self.clock_attr})

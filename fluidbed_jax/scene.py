@@ -4,98 +4,43 @@ The Scene is frozen and hashable: it decides shapes and code paths at trace time
 cache key of compiled steps (:func:`fluidbed_jax.simulate.compiled_chunk`). Physical numbers live in
 parameter pytrees of arrays, so a sweep over them reuses the compiled step.
 
-"Skip what a scene doesn't need" is decided here, once. Each scene kind is a :class:`Model` of the
-registry :data:`MODELS` (state and params pytrees, ``init``, ``step``, diagnostics); the driver,
-restart and CLI look the model up instead of switching on names:
-
-=============  ============================  ==================  ================  ======================
-kind           scene                          state               params            step
-=============  ============================  ==================  ================  ======================
-``fluid``      fluid only                     ``FluidState``      ``FluidParams``   fluid step
-``ib``         fixed / prescribed spheres     ``IBState``         ``IBParams``      fluid + IB (stencils
-                                                                                    precomputed if fixed)
-``bed``        free spheres                   ``BedState``        ``BedParams``     fluid + IB + Newton–
-                                                                                    Euler + collisions
-``granular``   no fluid                       ``GranularState``   ``GranularParams``  collisions only
-``cfd-dem``    unresolved (closure drag)      ``CFDDEMState``     ``CFDDEMParams``  volume-averaged gas +
-                                                                                    closure + collisions
-=============  ============================  ==================  ================  ======================
+"Skip what a scene doesn't need" is decided here, once: :func:`fluidbed_jax.models.model_for_config`
+picks the config's model (:mod:`fluidbed_jax.models`: the gas alone, fixed or prescribed spheres, the
+DNS bed, granular, CFD-DEM), which builds the scene and holds it. This module computes the spheres'
+start positions (a lattice, random sequential addition, a file, or a packing settled under gravity
+and cached) and passes them to the model, whose ``from_config(cfg, positions)`` is pure and cheap.
 
 One sphere, or ``collisions.search = "none"``, compiles no neighbour search.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
-from typing import Callable
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cfd_dem import CFDDEMParams, CFDDEMScene, CFDDEMState, make_cfd_dem_step
-from .cfd_dem import init_state as init_cfd_dem_state
 from .config import Config, ConfigError
-from .coupled import BedParams, BedState, init_bed_state, make_bed_step
-from .fluid.operators import apply_velocity_bc
-from .fluid.poisson import default_poisson_method
-from .fluid.step import FluidParams, FluidState, make_fluid_step, zero_state
-from .grid import PERIODIC, Grid
-from .ib import (
-    IBParams,
-    IBScene,
-    IBState,
-    MarkerLayout,
-    Spheres,
-    auto_marker_count,
-    init_ib_state,
-    make_ib_step,
-)
-from .particles import (
-    ParticleParams,
-    ParticleScene,
-    ParticleState,
-    faces_from_bc,
-    init_state,
-    make_advance,
-    particle_scene,
-)
-from .sharding import SHARD_AXES, DeviceError, device_mesh, sharded_step
-
-
-@dataclasses.dataclass(frozen=True)
-class Scene:
-    grid: Grid
-    precision: str = "float32"
-    viscous: str = "explicit"
-    poisson: str = "dense"
-    mean_flow_axes: tuple = ()
-    hold_particle_mean: bool = False
-    fluid: bool = True
-    ib: IBScene | None = None
-    particles: ParticleScene | None = None
-    cfd_dem: CFDDEMScene | None = None
-    devices: int = 1  # the fields split over this many devices (fluidbed_jax.sharding)
-    shard_axis: int = 0  # ... along this axis (0 = x, 1 = y)
-
-    @property
-    def dtype(self):
-        return jnp.float64 if self.precision == "float64" else jnp.float32
-
-    @property
-    def kind(self) -> str:
-        """``"fluid"``, ``"ib"`` (fixed or prescribed spheres), ``"bed"`` (free spheres), ``"granular"``
-        or ``"cfd-dem"`` (the unresolved model)."""
-        if self.cfd_dem is not None:
-            return "cfd-dem"
-        if not self.fluid:
-            return "granular"
-        if self.ib is None:
-            return "fluid"
-        return "bed" if self.particles is not None else "ib"
+from .grid import PERIODIC
+from .models import MODELS as MODELS
+from .models import GranularParams as GranularParams
+from .models import GranularState as GranularState
+from .models import Scene as Scene
+from .models import clock as clock
+from .models import fluid_of as fluid_of
+from .models import model_for_config
+from .models import model_of_state as model_of_state
+from .models import model_of as model_of
+from .models import particles_of as particles_of
+from .models._common import fluid_params_from_config as fluid_params_from_config
+from .models._common import initial_fluid_state as initial_fluid_state
+from .models._common import particle_faces as particle_faces
+from .models._common import particle_params_from_config as particle_params_from_config
+from .models._common import taylor_green_fields as taylor_green_fields
+from .particles import faces_from_bc
+from .sharding import sharded_step
 
 
 def spheres_above_sieve(cfg: Config, x) -> np.ndarray:
@@ -108,14 +53,6 @@ def spheres_above_sieve(cfg: Config, x) -> np.ndarray:
         return np.zeros((0,), int)
     x = np.asarray(x)
     return np.flatnonzero(np.any(x[:, axes] + 0.99 * R > np.asarray(box)[axes], axis=1))
-
-
-def particle_faces(cfg: Config):
-    """The spheres' face kinds: the fluid's (:func:`faces_from_bc`), with a wall at each sieve."""
-    faces = faces_from_bc(cfg.bc)
-    if not (cfg.particles.top_sieve and cfg.fluid.enabled):
-        return faces
-    return tuple((f[0], "wall" if cfg.bc[a][1] == "outflow" else f[1]) for a, f in enumerate(faces))
 
 
 # A positions file may hold a settled packing, whose contacts overlap by ~1e-4 d under the bed's
@@ -323,308 +260,40 @@ def packed_positions(cfg: Config) -> np.ndarray:
     return x
 
 
-def _particle_scene(cfg: Config, positions=None) -> ParticleScene:
-    """The collision resolver's static scene, sized from ``positions`` (default: the config's start)."""
-    pt = cfg.particles
-    if positions is None:
-        positions = initial_positions(cfg)
-    return particle_scene(
-        pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
-        substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
-    )
-
-
 def scene_from_config(cfg: Config, positions=None) -> Scene:
-    if cfg.run.precision == "float64" and not jax.config.jax_enable_x64:
-        # float64 arrays need JAX's x64 mode; without it jnp silently makes float32.
-        jax.config.update("jax_enable_x64", True)
-    grid = Grid(tuple(cfg.domain.cells), tuple(cfg.domain.size), cfg.bc)
-    poisson = cfg.numerics.poisson
-    if poisson == "auto":
-        poisson = default_poisson_method(grid)
-    axes = tuple(a for a in range(3) if cfg.fluid.hold_mean_velocity and grid.periodic(a))
-    ib = pscene = None
-    pt = cfg.particles
-    if cfg.is_cfd_dem:
-        pscene = _particle_scene(cfg, positions)
-        cd = CFDDEMScene(grid, pscene, cfg.cfd_dem.closure, cfg.run.precision, fixed=pt.motion == "fixed",
-                         mapping=cfg.cfd_dem.mapping, smoothing_length=cfg.cfd_dem.smoothing_length)
-        return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson="dense",
-                     particles=pscene, cfd_dem=cd)
-    if cfg.has_particles:
-        if cfg.fluid.enabled:
-            h = grid.spacing[0]
-            count = cfg.ib.markers or auto_marker_count(pt.diameter / 2, h, cfg.ib.retraction)
-            # free spheres: the bed step (coupled.py) always rebuilds the stencils and ignores
-            # IBScene.motion, which only selects the fixed/prescribed variants of make_ib_step
-            motion = "fixed" if pt.motion == "free" else pt.motion
-            ib = IBScene(pt.count, MarkerLayout(count, cfg.ib.retraction), cfg.ib.kernel, cfg.ib.iterations, motion,
-                         cfg.ib.transfer, cfg.ib.scheme)
-        if pt.motion == "free" or not cfg.fluid.enabled:
-            pscene = _particle_scene(cfg, positions)
-    if cfg.run.devices > 1:
-        try:
-            device_mesh(cfg.run.devices)
-        except DeviceError as e:
-            raise ConfigError(str(e)) from None
-    return Scene(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson=poisson,
-                 mean_flow_axes=axes, hold_particle_mean=cfg.particles.hold_mean_velocity, fluid=cfg.fluid.enabled,
-                 ib=ib, particles=pscene, devices=cfg.run.devices, shard_axis=SHARD_AXES[cfg.run.shard_axis])
-
-
-class GranularState(eqx.Module):
-    """Spheres without fluid, with the step counter and time the driver needs."""
-
-    particles: ParticleState
-    time: jnp.ndarray
-    step: jnp.ndarray
-
-
-class GranularParams(eqx.Module):
-    particles: ParticleParams
-    dt: jnp.ndarray = eqx.field(converter=jnp.asarray)
-    time_origin: jnp.ndarray = eqx.field(converter=jnp.asarray, default=0.0)  # s, as FluidParams.time_origin
-
-
-def _granular_step(scene: Scene):
-    advance = make_advance(scene.particles)
-
-    def granular(state: GranularState, params: GranularParams) -> GranularState:
-        z = jnp.zeros_like(state.particles.pos)
-        new = advance(state.particles, params.particles, z, z, params.dt)
-        step = state.step + 1
-        dtype = state.time.dtype
-        return GranularState(particles=new, time=params.time_origin.astype(dtype) + step.astype(dtype) * params.dt, step=step)
-
-    return granular
+    """The scene of the config's model (:func:`fluidbed_jax.models.model_for_config`). ``positions``
+    (N, 3) m size a free-sphere scene's capacities (default: the config's start,
+    :func:`initial_positions`); a scene of fixed spheres or gas alone does not need them."""
+    model = model_for_config(cfg)
+    if positions is None and model.scene_needs_positions:
+        positions = initial_positions(cfg)
+    return model.from_config(cfg, positions)
 
 
 def make_step(scene: Scene):
-    """The pure step ``(state, params) -> state`` of a scene (its model's, :data:`MODELS`); on
-    ``scene.devices > 1`` devices with the fields split into slabs (:mod:`fluidbed_jax.sharding`)."""
-    step = model_of(scene).make_step(scene)
+    """The pure step ``(state, params) -> state`` of a scene (its model's); on ``scene.devices > 1``
+    devices with the fields split into slabs (:mod:`fluidbed_jax.sharding`)."""
+    step = scene.model.step(scene)
     if scene.devices > 1:
         step = sharded_step(step, scene.devices, scene.shard_axis)
     return step
 
 
-def _model_of_state(state) -> "Model":
-    model = _BY_STATE_TYPE.get(type(state))
-    if model is None:
-        raise TypeError(f"{type(state).__name__} is not the state of a registered model ({', '.join(MODELS)})")
-    return model
-
-
-def fluid_of(state):
-    """The :class:`FluidState` inside any model's state (``None`` for granular scenes)."""
-    return _model_of_state(state).fluid(state)
-
-
-def particles_of(state):
-    """``(pos, vel, omega)`` of the spheres of a state, or ``None``."""
-    return _model_of_state(state).particles(state)
-
-
-def clock(state):
-    """``(time, step)`` of any scene's state."""
-    f = fluid_of(state)
-    src = f if f is not None else state
-    return src.time, src.step
-
-
-def fluid_params_from_config(cfg: Config, dtype) -> FluidParams:
-    return FluidParams(
-        density=jnp.asarray(cfg.fluid.density, dtype),
-        viscosity=jnp.asarray(cfg.fluid.viscosity, dtype),
-        dt=jnp.asarray(cfg.run.dt, dtype),
-        body_force=jnp.asarray(cfg.fluid.body_force, dtype),
-        inflow_velocity=jnp.asarray(cfg.boundary.inflow_velocity, dtype),
-        inflow_ramp_time=jnp.asarray(cfg.boundary.inflow_ramp_time, dtype),
-        mean_velocity=jnp.asarray(cfg.fluid.mean_velocity, dtype),
-        time_origin=jnp.asarray(0.0, dtype),
-    )
-
-
-def with_time_origin(params, origin: float):
-    """``params`` whose clock reads ``origin + step * dt`` (``time_origin`` of the fluid's or the
-    granular model's parameters; CFD-DEM reads its fluid's): a run continued with another ``run.dt``
-    goes on from its checkpoint's time."""
-    def _set(p):
-        return eqx.tree_at(lambda q: q.time_origin, p, jnp.asarray(origin, jnp.result_type(p.dt)))
-    if isinstance(params, (FluidParams, GranularParams)):
-        return _set(params)
-    return eqx.tree_at(lambda q: q.fluid, params, _set(params.fluid))
-
-
-def particle_params_from_config(cfg: Config, dtype) -> ParticleParams:
-    pt = cfg.particles
-    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return ParticleParams(
-        f(pt.diameter / 2), f(pt.density), f(pt.restitution), f(pt.friction), f(pt.tangential_restitution),
-        wall_restitution=None if pt.wall_restitution == -1.0 else f(pt.wall_restitution),
-        wall_friction=None if pt.wall_friction == -1.0 else f(pt.wall_friction),
-        wall_tangential_restitution=None if pt.wall_tangential_restitution == -2.0 else f(pt.wall_tangential_restitution),
-        gravity=f(pt.gravity),
-    )
+def with_time_origin(params, origin: float, scene: Scene):
+    """``params`` whose clock reads ``origin + step * dt`` (the fluid's or the granular model's
+    ``time_origin``; CFD-DEM reads its fluid's): a run continued with another ``run.dt`` goes on from
+    its checkpoint's time."""
+    return scene.model.with_time_origin(params, origin)
 
 
 def params_from_config(cfg: Config, scene: Scene):
     """The parameter pytree of a scene's model, from the config (array leaves: differentiable)."""
-    return model_of(scene).params(cfg, scene)
-
-
-def taylor_green_fields(grid: Grid, amplitude: float = 1.0):
-    """2-D Taylor–Green vortex in x–y on a 2 pi periodic box: u = A sin x cos y, v = -A cos x sin y."""
-    X = np.meshgrid(*grid.component_coords(0), indexing="ij")
-    Y = np.meshgrid(*grid.component_coords(1), indexing="ij")
-    u = amplitude * np.sin(X[0]) * np.cos(X[1])
-    v = -amplitude * np.cos(Y[0]) * np.sin(Y[1])
-    w = np.zeros(grid.component_shape(2))
-    return u, v, w
-
-
-def initial_fluid_state(cfg: Config, scene: Scene) -> FluidState:
-    grid, dt = scene.grid, scene.dtype
-    st = zero_state(grid, dt)
-    init = cfg.initial
-    if init.kind == "rest":
-        vel = st.vel
-    elif init.kind == "uniform":
-        vel = tuple(jnp.full(grid.component_shape(c), init.velocity[c], dt) for c in range(3))
-    else:
-        vel = tuple(jnp.asarray(f, dt) for f in taylor_green_fields(grid, init.amplitude))
-    inflow = jnp.asarray(cfg.boundary.inflow_velocity if cfg.boundary.inflow_ramp_time == 0 else 0.0, dt)
-    vel = tuple(apply_velocity_bc(vel[c], c, grid, inflow) for c in range(3))
-    return FluidState(vel=vel, p=st.p, tendency=st.tendency, time=st.time, step=st.step)
+    return scene.model.params(cfg, scene)
 
 
 def initial_state(cfg: Config, scene: Scene, positions=None):
     """The initial state of a scene (``positions`` (N, 3) overrides ``particles.init``)."""
-    return model_of(scene).init(cfg, scene, positions)
-
-
-def _start_particles(cfg: Config, scene: Scene, positions):
-    if positions is None:
+    if positions is None and scene.model.name != "fluid":
         positions = initial_positions(cfg)
-    pos = jnp.asarray(positions, scene.dtype)
-    vel0 = jnp.broadcast_to(jnp.asarray(cfg.particles.velocity, scene.dtype), pos.shape)
-    return pos, vel0
+    return scene.model.init(cfg, scene, positions)
 
-
-def _init_ib(cfg, scene, positions):
-    pos, vel0 = _start_particles(cfg, scene, positions)
-    sph = Spheres(pos=pos, vel=vel0, omega=jnp.zeros_like(pos))
-    return init_ib_state(initial_fluid_state(cfg, scene), sph, scene.ib, scene.grid, jnp.asarray(cfg.particles.diameter / 2, scene.dtype))
-
-
-def _init_bed(cfg, scene, positions):
-    pos, vel0 = _start_particles(cfg, scene, positions)
-    return init_bed_state(initial_fluid_state(cfg, scene), init_state(scene.particles, pos, vel0, dtype=scene.dtype), scene.ib)
-
-
-def _init_cfd_dem(cfg, scene, positions):
-    pos, vel0 = _start_particles(cfg, scene, positions)
-    st = init_cfd_dem_state(init_state(scene.particles, pos, vel0, dtype=scene.dtype), scene.cfd_dem, cfg.particles.diameter / 2)
-    fl = initial_fluid_state(cfg, scene)  # the inflow faces of a gas at rest (superficial over eps there)
-    return dataclasses.replace(st, gas=dataclasses.replace(st.gas, vel=fl.vel))
-
-
-def _init_granular(cfg, scene, positions):
-    pos, vel0 = _start_particles(cfg, scene, positions)
-    ps = init_state(scene.particles, pos, vel0, dtype=scene.dtype)
-    return GranularState(particles=ps, time=jnp.zeros((), scene.dtype), step=jnp.zeros((), jnp.int32))
-
-
-def _fluid_kw(scene: Scene) -> dict:
-    return dict(viscous=scene.viscous, poisson=scene.poisson, mean_flow_axes=scene.mean_flow_axes)
-
-
-def _sphere_triple(ps):
-    return ps.pos, ps.vel, ps.omega
-
-
-# ---------------------------------------------------------------------------------------------
-# The models
-
-
-@dataclasses.dataclass(frozen=True)
-class Model:
-    """One model of the gas–solid system: what a scene of this kind steps, starts from and reports.
-
-    The driver (:mod:`fluidbed_jax.simulate`), restart and the CLI ask the scene's model for these
-    instead of switching on names; a new model is one more entry of :data:`MODELS`.
-
-    Attributes:
-        name: the scene kind (``Scene.kind``).
-        state: the model's state pytree class.
-        make_step: ``scene -> step(state, params) -> state``, pure and jit-able.
-        params: ``(cfg, scene) -> params`` pytree (physical numbers as array leaves).
-        init: ``(cfg, scene, positions or None) -> state``.
-        fluid: ``state -> FluidState`` (DNS), ``GasState`` (CFD-DEM, volume-averaged) or ``None``.
-        particles: ``state -> (pos, vel, omega)`` of the spheres, or ``None``.
-        positions_field: the checkpoint field holding the sphere centres (they decide the
-            capacities of a restarted scene), or ``None``.
-        diagnostics: which groups of :mod:`fluidbed_jax.simulate` diagnostics the model has:
-            ``"fluid"``, ``"particles"``, ``"bed"``.
-    """
-
-    name: str
-    state: type
-    make_step: Callable
-    params: Callable
-    init: Callable
-    fluid: Callable
-    particles: Callable
-    positions_field: str | None
-    diagnostics: tuple[str, ...]
-
-
-MODELS: dict[str, Model] = {
-    m.name: m
-    for m in (
-        Model(
-            "fluid", FluidState,
-            lambda sc: make_fluid_step(sc.grid, sc.dtype, **_fluid_kw(sc)),
-            lambda cfg, sc: fluid_params_from_config(cfg, sc.dtype),
-            lambda cfg, sc, positions: initial_fluid_state(cfg, sc),
-            lambda st: st, lambda st: None, None, ("fluid",),
-        ),
-        Model(
-            "ib", IBState,
-            lambda sc: make_ib_step(sc.grid, sc.dtype, sc.ib, **_fluid_kw(sc)),
-            lambda cfg, sc: IBParams(fluid=fluid_params_from_config(cfg, sc.dtype), radius=jnp.asarray(cfg.particles.diameter / 2, sc.dtype)),
-            _init_ib,
-            lambda st: st.fluid, lambda st: _sphere_triple(st.spheres), "spheres_pos", ("fluid", "particles"),
-        ),
-        Model(
-            "bed", BedState,
-            lambda sc: make_bed_step(sc.grid, sc.dtype, sc.ib, sc.particles, hold_particle_mean=sc.hold_particle_mean, **_fluid_kw(sc)),
-            lambda cfg, sc: BedParams(fluid=fluid_params_from_config(cfg, sc.dtype), particles=particle_params_from_config(cfg, sc.dtype)),
-            _init_bed,
-            lambda st: st.fluid, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed", "contacts"),
-        ),
-        Model(
-            "cfd-dem", CFDDEMState,
-            lambda sc: make_cfd_dem_step(sc.cfd_dem),
-            lambda cfg, sc: CFDDEMParams(fluid=fluid_params_from_config(cfg, sc.dtype), particles=particle_params_from_config(cfg, sc.dtype),
-                                         drag_scale=jnp.asarray(cfg.cfd_dem.drag_scale, sc.dtype),
-                                         correction=jnp.asarray(cfg.cfd_dem.correction, sc.dtype)),
-            _init_cfd_dem,
-            lambda st: st.gas, lambda st: _sphere_triple(st.particles), "particles_pos", ("fluid", "particles", "bed", "contacts"),
-        ),
-        Model(
-            "granular", GranularState,
-            _granular_step,
-            lambda cfg, sc: GranularParams(particles=particle_params_from_config(cfg, sc.dtype), dt=jnp.asarray(cfg.run.dt, sc.dtype),
-                                           time_origin=jnp.asarray(0.0, sc.dtype)),
-            _init_granular,
-            lambda st: None, lambda st: _sphere_triple(st.particles), "particles_pos", ("particles", "contacts"),
-        ),
-    )
-}
-_BY_STATE_TYPE = {m.state: m for m in MODELS.values()}
-
-
-def model_of(scene: Scene) -> Model:
-    """The :class:`Model` that steps a scene."""
-    return MODELS[scene.kind]

@@ -26,7 +26,6 @@ without a start-up ramp) are refused.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from typing import Callable
@@ -38,51 +37,34 @@ import jax.numpy as jnp
 import numpy as np
 
 from .config import Config, ConfigError
+from .models import MODELS, model_for_config
 from .scene import (
     initial_state,
     make_step,
-    model_of,
     params_from_config,
     scene_from_config,
 )
 from .simulate import diagnostic_names, scene_diagnostics
 
 
-@dataclasses.dataclass(frozen=True)
-class Parameter:
-    """A config key as a leaf (or leaves) of a model's parameter pytree.
-
-    ``leaves(params)`` returns the leaves the key sets; ``scale`` converts the key's unit to the
-    leaf's (the diameter key sets the radius leaf: 0.5); ``models`` lists the models that have it.
-    """
-
-    leaves: Callable
-    models: tuple[str, ...]
-    scale: float = 1.0
+def _all_keys() -> dict:
+    out = {}
+    for model in reversed(list(MODELS.values())):  # CFD-DEM's keys first: the gas's, the spheres', its own
+        for key, d in model.differentiable.items():
+            out.setdefault(key, d)
+    return out
 
 
-def _fluid(p):
-    return p if not hasattr(p, "fluid") else p.fluid
+# Every differentiable config key of any model (:attr:`fluidbed_jax.models.AbstractModel.differentiable`
+# says which model has which), with its unit scale: e.g. ``PARAMETERS["particles.diameter"].scale == 0.5``.
+PARAMETERS = _all_keys()
 
 
-_GAS = ("fluid", "ib", "bed", "cfd-dem")
-_FREE = ("bed", "cfd-dem", "granular")
+def allowed_keys(model) -> list[str]:
+    """The differentiable config keys of a model, in :data:`PARAMETERS` order."""
+    return [k for k in PARAMETERS if k in model.differentiable]
 
-PARAMETERS: dict[str, Parameter] = {
-    "fluid.density": Parameter(lambda p: [_fluid(p).density], _GAS),
-    "fluid.viscosity": Parameter(lambda p: [_fluid(p).viscosity], _GAS),
-    "boundary.inflow_velocity": Parameter(lambda p: [_fluid(p).inflow_velocity], _GAS),
-    "particles.density": Parameter(lambda p: [p.particles.density], _FREE),
-    "particles.diameter": Parameter(lambda p: [p.radius] if not hasattr(p, "particles") else [p.particles.radius], _FREE + ("ib",), 0.5),
-    # a sphere parameter moves its wall counterpart too when the config leaves the wall's at "same as the spheres"
-    "particles.restitution": Parameter(lambda p: [p.particles.restitution], _FREE),
-    "particles.friction": Parameter(lambda p: [p.particles.friction], _FREE),
-    "particles.tangential_restitution": Parameter(lambda p: [p.particles.tangential_restitution], _FREE),
-    "particles.wall_restitution": Parameter(lambda p: [p.particles.wall_restitution], _FREE),
-    "particles.wall_friction": Parameter(lambda p: [p.particles.wall_friction], _FREE),
-    "particles.wall_tangential_restitution": Parameter(lambda p: [p.particles.wall_tangential_restitution], _FREE),
-    "cfd_dem.drag_scale": Parameter(lambda p: [p.drag_scale], ("cfd-dem",)),
-}
+
 _WALL_TWIN = {
     "particles.restitution": ("wall_restitution", -1.0),
     "particles.friction": ("wall_friction", -1.0),
@@ -90,10 +72,11 @@ _WALL_TWIN = {
 }
 
 
-def _leaves_of(cfg: Config, key: str, wrt=()):
-    """The getter of the leaves ``key`` sets: with its wall twin when the config leaves the wall's
-    value at "same as the spheres" and the twin is not itself among the keys ``wrt``."""
-    par = PARAMETERS[key]
+def _leaves_of(cfg: Config, key: str, wrt=(), model=None):
+    """The getter of the leaves ``key`` sets in the params of ``model`` (default: the config's): with
+    its wall twin when the config leaves the wall's value at "same as the spheres" and the twin is
+    not itself among the keys ``wrt``."""
+    par = (model or model_for_config(cfg)).differentiable[key]
     twin = _WALL_TWIN.get(key)
     if twin is not None and f"particles.{twin[0]}" in wrt:
         twin = None
@@ -115,23 +98,22 @@ def check_request(cfg: Config, objective: str, wrt, window=None, steps: int | No
     if cfg.run.devices > 1:
         raise ConfigError("run.devices: gradients run on one device (set run.devices = 1)")
     scene = scene_from_config(cfg)
-    kind = model_of(scene).name
+    model = scene.model
+    kind = model.name
     names = diagnostic_names(scene)
     if objective not in names:
         raise ConfigError(f"--objective {objective!r}: not a diagnostic of this {kind} run; allowed: {', '.join(names)}")
     if not wrt:
-        raise ConfigError(f"--wrt: give at least one key; allowed for a {kind} run: {', '.join(k for k, p in PARAMETERS.items() if kind in p.models)}")
+        raise ConfigError(f"--wrt: give at least one key; allowed for a {kind} run: {', '.join(allowed_keys(model))}")
     for key in wrt:
-        par = PARAMETERS.get(key)
-        if par is None or kind not in par.models:
-            allowed = ", ".join(k for k, p in PARAMETERS.items() if kind in p.models)
-            raise ConfigError(f"--wrt {key!r}: not a differentiable parameter of a {kind} run; allowed: {allowed}")
+        if key not in model.differentiable:
+            raise ConfigError(f"--wrt {key!r}: not a differentiable parameter of a {kind} run; allowed: {', '.join(allowed_keys(model))}")
     # The initial state is built once from the config and held fixed; keys that also shape it would
     # get a derivative without that dependence, so they are refused there.
     for key in wrt:
-        if key == "particles.diameter" and kind in ("ib", "cfd-dem"):
-            raise ConfigError(f"--wrt particles.diameter: a {kind} run's initial state depends on the diameter "
-                              "(precomputed stencils / initial porosity), which the gradient holds fixed; not available")
+        if key in model.fixed_start_keys:
+            raise ConfigError(f"--wrt {key}: a {kind} run's initial state depends on it ({model.fixed_start_keys[key]}), "
+                              "which the gradient holds fixed; not available")
         if key == "boundary.inflow_velocity" and cfg.boundary.inflow_ramp_time == 0:
             raise ConfigError("--wrt boundary.inflow_velocity: without boundary.inflow_ramp_time the initial state's inflow "
                               "faces carry U0, which the gradient holds fixed; set an inflow ramp (> 0)")
@@ -244,7 +226,7 @@ def make_objective(cfg: Config, objective: str, wrt, window=None, steps: int | N
         raise ConfigError(f"--window {t0:g} {t1:g}: no step ends inside it (dt = {dt:g} s)")
     weights = np.where(inside, 1.0 / inside.sum(), 0.0)
     seg, full, rest = _segments(n, segment)
-    getters = {k: _leaves_of(cfg, k, wrt) for k in wrt}
+    getters = {k: _leaves_of(cfg, k, wrt, scene.model) for k in wrt}
     scales = {k: PARAMETERS[k].scale for k in wrt}
     theta0 = {k: float(getters[k](params0)[0]) / scales[k] for k in wrt}
     state0_dtype = scene.dtype

@@ -24,24 +24,28 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import guards, io
-from .recorder import Recorder, _leaf_name
-from .recorder import state_arrays as state_arrays  # the checkpoint contents (re-exported)
-from .cfd_dem import CFDDEMState, porosities
 from .config import CFL_CEILING, STORED_ABSENT, Config, ConfigAdvisory, advisories, load_config
-from .coupled import BedState
 from .driver import final
-from .fluid import operators as ops
-from .fluid.step import FluidParams, FluidState
-from .grid import INFLOW, OUTFLOW
+from .models import key_path_names, state_from_checkpoint
+from .models import model_for_config as scene_model
+from .models import diagnostics as dg
+from .models._common import WALL_HISTORY_FIELDS
+from .models.diagnostics import BED_DIAGNOSTICS as BED_DIAGNOSTICS
+from .models.diagnostics import CONTACT_DIAGNOSTICS as CONTACT_DIAGNOSTICS
+from .models.diagnostics import DIAGNOSTICS as DIAGNOSTICS
+from .models.diagnostics import PARTICLE_DIAGNOSTICS as PARTICLE_DIAGNOSTICS
+from .models.diagnostics import bed_diagnostics as bed_diagnostics
+from .models.diagnostics import fluid_diagnostics as fluid_diagnostics
 from .particles import faces_from_bc, reallocate
 from .particles.state import wall_faces
+from .recorder import Recorder
+from .recorder import state_arrays as state_arrays  # the checkpoint contents (re-exported)
 from .scene import (
     Scene,
     clock,
     fluid_of,
     initial_state,
     make_step,
-    model_of,
     params_from_config,
     particle_faces,
     particles_of,
@@ -50,18 +54,6 @@ from .scene import (
     with_time_origin,
 )
 from .sharding import place
-
-DIAGNOSTICS = (
-    "max_divergence",
-    "relative_divergence",
-    "kinetic_energy",
-    "max_velocity",
-    "cfl",
-    "inflow_flux",
-    "outflow_flux",
-    "outflow_minus_inflow",
-)
-
 
 class SimulationError(RuntimeError):
     """The run went unstable: the message names the step and the quantity."""
@@ -78,133 +70,20 @@ def compiled_step(scene: Scene):
     return jax.jit(make_step(scene))
 
 
-PARTICLE_DIAGNOSTICS = (
-    "particle_max_speed",
-    "particle_mean_height",
-    "particle_kinetic_energy",
-    "particle_mean_force_z",
-    "granular_temperature",
-    "bed_height_mean",
-    "bed_height_99",
-    "bed_porosity",
-)
-BED_DIAGNOSTICS = ("pressure_drop",)
-CONTACT_DIAGNOSTICS = ("max_overlap",)
-
-
 def diagnostic_names(scene: Scene) -> tuple:
-    groups = {"fluid": DIAGNOSTICS, "particles": PARTICLE_DIAGNOSTICS, "bed": BED_DIAGNOSTICS, "contacts": CONTACT_DIAGNOSTICS}
-    return sum((groups[g] for g in model_of(scene).diagnostics), ())
+    """The names of a scene's diagnostics, in the run file's order."""
+    return dg.names(scene.model.diagnostic_groups)
 
 
-def fluid_diagnostics(fluid: FluidState, params: FluidParams, grid, face_porosity=None) -> dict:
-    """Scalar diagnostics of the fluid (jit-able). Units: SI.
-
-    ``face_porosity``: for the volume-averaged gas of CFD-DEM, the porosity on the three face
-    lattices; the divergence and the boundary fluxes are then those of the superficial velocity
-    ``eps u`` (the velocity the continuity equation carries: its divergence is ``-d eps / dt``, and
-    outflow minus inflow is minus the rate of change of the gas volume), and the kinetic energy is
-    the gas's, ``(1/2) rho eps |u|^2`` summed over the cells."""
-    vel = fluid.vel
-    carried = vel if face_porosity is None else tuple(e * u for e, u in zip(face_porosity, vel))
-    div = ops.divergence(carried, grid)
-    max_div = jnp.max(jnp.abs(div))
-    umax = [jnp.max(jnp.abs(u)) for u in vel]
-    vmax = jnp.maximum(jnp.maximum(umax[0], umax[1]), umax[2])
-    h = grid.spacing
-    centred = [ops.cell_centred(vel[c], c, grid) for c in range(3)]
-    if face_porosity is None:
-        ke = 0.5 * params.density * grid.cell_volume * sum(jnp.sum(x * x) for x in centred)
-    else:  # the gas's share of each cell: (1/2) rho eps |u|^2
-        ke = 0.5 * params.density * grid.cell_volume * sum(
-            jnp.sum(ops.cell_centred(carried[c], c, grid) * centred[c]) for c in range(3))
-    cfl = params.dt * sum(umax[a] / h[a] for a in range(3))
-    flux = ops.boundary_flux(carried, grid)
-    kinds = grid.face_kinds()
-    zero = jnp.zeros((), div.dtype)
-    inflow = sum((-flux[k] for k in flux if kinds[k] == INFLOW), zero)
-    outflow = sum((flux[k] for k in flux if kinds[k] == OUTFLOW), zero)
-    return {
-        "max_divergence": max_div,
-        "relative_divergence": max_div * min(h) / jnp.maximum(vmax, jnp.finfo(div.dtype).tiny),
-        "kinetic_energy": ke,
-        "max_velocity": vmax,
-        "cfl": cfl,
-        "inflow_flux": inflow,
-        "outflow_flux": outflow,
-        "outflow_minus_inflow": outflow - inflow,
-    }
-
-
-def _particle_mass(params, dtype):
-    pp = getattr(params, "particles", None)
-    if pp is not None:
-        return jnp.asarray(pp.density, dtype) * (4.0 / 3.0 * np.pi) * jnp.asarray(pp.radius, dtype) ** 3
-    return None
-
-
-def diagnostics(state, params, grid, map_kw=None) -> dict:
-    """Scalar diagnostics of any scene's state (jit-able). Units: SI. ``map_kw``: a CFD-DEM
-    scene's porosity mapping (:attr:`fluidbed_jax.cfd_dem.CFDDEMScene.map_kw`)."""
-    out = {}
-    fluid = fluid_of(state)
-    if fluid is not None:
-        eps_f = None
-        if isinstance(state, CFDDEMState):
-            ps = state.particles
-            _, eps_f = porosities(ps.pos, params.particles.radius, grid, ps.pos.dtype, map_kw)
-        out.update(fluid_diagnostics(fluid, params if isinstance(params, FluidParams) else params.fluid, grid, eps_f))
-    kin = particles_of(state)
-    if kin is not None:
-        pos, vel, _ = kin
-        speed = jnp.sqrt(jnp.sum(vel * vel, axis=1))
-        m = _particle_mass(params, pos.dtype)
-        out["particle_max_speed"] = jnp.max(speed)
-        out["particle_mean_height"] = jnp.mean(pos[:, 2])
-        out["particle_kinetic_energy"] = 0.5 * jnp.sum(speed**2) * (m if m is not None else jnp.nan)
-        force = getattr(state, "force", None)
-        out["particle_mean_force_z"] = jnp.mean(force[:, 2]) if force is not None else jnp.zeros((), pos.dtype)
-        out.update(bed_diagnostics(pos, vel, params, grid))
-        ps = _particle_state(state)
-        if ps is not None:
-            out["max_overlap"] = ps.max_overlap
-        if fluid is not None and isinstance(state, (BedState, CFDDEMState)):
-            # plane-mean pressure of the lowest cell layer minus that of the highest (p = 0 at the outflow)
-            out["pressure_drop"] = jnp.mean(fluid.p[:, :, 0]) - jnp.mean(fluid.p[:, :, -1])
-    return out
-
-
-def bed_diagnostics(pos, vel, params, grid) -> dict:
-    """Bed height, porosity and granular temperature (jit-able).
-
-    * ``bed_height_mean = 2 <z>``: the height of a uniform bed with the particles' mean height
-      (z measured from the distributor, z = 0);
-    * ``bed_height_99``: the height below which 99 % of the sphere centres lie, plus one radius;
-    * ``bed_porosity = 1 - N V_p / (A bed_height_mean)`` with ``A`` the box cross-section;
-    * ``granular_temperature = <|v - <v>|^2> / 3`` (m^2/s^2).
-    """
-    n = pos.shape[0]
-    z = pos[:, 2]
-    pp = getattr(params, "particles", None)
-    R = jnp.asarray(pp.radius, pos.dtype) if pp is not None else jnp.asarray(getattr(params, "radius", 0.0), pos.dtype)
-    h_mean = 2.0 * jnp.mean(z)
-    h99 = jnp.quantile(z, jnp.asarray(0.99, z.dtype)) + R  # q as an array: float32 arithmetic whether or not x64 is on
-    area = grid.size[0] * grid.size[1]
-    vp = 4.0 / 3.0 * np.pi * R**3
-    dv = vel - jnp.mean(vel, axis=0)[None, :]
-    return {
-        "bed_height_mean": h_mean,
-        "bed_height_99": h99,
-        "bed_porosity": 1.0 - n * vp / (area * h_mean),
-        "granular_temperature": jnp.mean(jnp.sum(dv * dv, axis=1)) / 3.0,
-    }
+def diagnostics(state, params, scene: Scene) -> dict:
+    """Scalar diagnostics of a scene's state (jit-able; its model's). Units: SI."""
+    return scene.model.diagnostics(state, params, scene)
 
 
 @functools.lru_cache(maxsize=64)
 def scene_diagnostics(scene: Scene):
     """``(state, params) -> diagnostics`` of a scene (un-jitted)."""
-    map_kw = scene.cfd_dem.map_kw if scene.cfd_dem is not None else None
-    return functools.partial(diagnostics, grid=scene.grid, map_kw=map_kw)
+    return functools.partial(diagnostics, scene=scene)
 
 
 @functools.lru_cache(maxsize=64)
@@ -248,26 +127,15 @@ def _find_cfl_step(scene: Scene, state, params, n: int) -> tuple[int, float, flo
     return int(clock(state)[1]), float(d["cfl"]), float(d["max_velocity"])  # pragma: no cover - deterministic
 
 
-def state_from_arrays(arrays: dict, template, added: tuple = ()):
-    """Rebuild a state shaped like ``template`` (the config's initial state) from checkpoint arrays.
-
-    ``added``: name suffixes of fields newer than the checkpoint (:func:`io.fields_added_since`),
-    taken from the template.
-    """
-    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
-    out = []
-    for path, leaf in leaves:
-        name = _leaf_name(path)
-        if name not in arrays and any(name == a or name.endswith("_" + a) for a in added):
-            out.append(leaf)
-            continue
-        if name not in arrays:
-            raise io.RunFileError(f"checkpoint has no field {name}: it was written by another kind of scene")
-        arr = np.asarray(arrays[name])
-        if arr.shape != leaf.shape:
-            raise io.RunFileError(f"checkpoint field {name} has shape {arr.shape}, the config's scene needs {leaf.shape}")
-        out.append(jnp.asarray(arr, leaf.dtype))
-    return jax.tree_util.tree_unflatten(treedef, out)
+def stable_checkpoint(model, arrays: dict, fmt: int) -> dict:
+    """Checkpoint ``arrays`` of format ``fmt`` under the model's stable names: files of formats up
+    to :data:`io.KEY_PATH_FORMAT` named their fields by the state's key paths
+    (:func:`fluidbed_jax.models.key_path_names`); their derived fields (fixed spheres' stencils)
+    are dropped, a restart rebuilds them."""
+    if fmt > io.KEY_PATH_FORMAT:
+        return dict(arrays)
+    legacy = key_path_names(model)
+    return {legacy[k]: v for k, v in arrays.items() if k in legacy}
 
 
 # keys a restart may change: the run's length and output, its time step (the clock goes on from the
@@ -306,7 +174,7 @@ def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
 
     Decided from the checkpoint's wall histories, not from the run file's first config: a sieve
     added on an earlier restart is already there."""
-    hist = {k: np.asarray(a) for k, a in arrays.items() if k.startswith("particles_wall_")}
+    hist = {k: np.asarray(arrays[k]) for k in WALL_HISTORY_FIELDS if k in arrays}
     if not cfg.has_particles or not hist:
         return arrays
     have = next(iter(hist.values())).shape[1]
@@ -415,7 +283,7 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
     if params is None:
         params = params_from_config(cfg, scene)
     if origin != 0.0:
-        params = with_time_origin(params, origin)
+        params = with_time_origin(params, origin, scene)
     if restart is None:
         if overwrite and path.exists():
             path.unlink()
@@ -475,7 +343,7 @@ def run(
     try:
         while int(clock(state)[1]) < total:
             n = min(cfg.run.chunk, total - int(clock(state)[1]))
-            state = _reset_max_overlap(state)
+            state = _reset_max_overlap(scene, state)
             chunk, seconds = _run_chunk(scene, state, params, n, redo)
             compile_s = seconds if compile_s is None else compile_s  # first call: compile + run (reported apart)
             verdict = guards.judge(chunk)
@@ -515,39 +383,23 @@ def _run_chunk(scene: Scene, state, params, n: int, redo: int):
     seconds = _time.perf_counter() - tc
     bad = _nonfinite_fields(new)
     return guards.Chunk(
-        old=state, new=new, params=params, first_step=int(clock(state)[1]), steps=n, fluid=scene.fluid, bad=bad,
+        model=scene.model, old=state, new=new, params=params, first_step=int(clock(state)[1]), steps=n, fluid=scene.fluid, bad=bad,
         diagnostics=None if bad else _diagnostics_of(scene, new, params), redo=redo, max_redo=MAX_REDO,
         replay_nonfinite=lambda: _find_bad_step(scene, state, params, n),
         replay_cfl=lambda: _find_cfl_step(scene, state, params, n)), seconds
 
 
-def _particle_state(state):
-    return getattr(state, "particles", None)
-
-
-def _reset_max_overlap(state):
-    ps = _particle_state(state)
+def _reset_max_overlap(scene: Scene, state):
+    ps = scene.model.particle_state(state)
     if ps is None:
         return state
-    return _with_particles(state, dataclasses.replace(ps, max_overlap=jnp.zeros_like(ps.max_overlap)))
-
-
-def _with_particles(state, ps):
-    return dataclasses.replace(state, particles=ps)
-
-
-def _with_particle_scene(scene: Scene, pscene) -> Scene:
-    """The scene with new particle capacities, in every part that holds them (a CFD-DEM scene's
-    step reads its own copy)."""
-    scene = dataclasses.replace(scene, particles=pscene)
-    if scene.cfd_dem is not None:
-        scene = dataclasses.replace(scene, cfd_dem=dataclasses.replace(scene.cfd_dem, particles=pscene))
-    return scene
+    return scene.model.with_particle_state(state, dataclasses.replace(ps, max_overlap=jnp.zeros_like(ps.max_overlap)))
 
 
 def _reallocate(scene: Scene, state, failed, factor: float = 1.5):
-    pscene, ps = reallocate(scene.particles, _particle_state(state), failed, factor)
-    return _with_particle_scene(scene, pscene), _with_particles(state, ps)
+    model = scene.model
+    pscene, ps = reallocate(scene.particles, model.particle_state(state), failed, factor)
+    return model.with_particle_scene(scene, pscene), model.with_particle_state(state, ps)
 
 
 # reallocations of one chunk before the run stops (each grows the short capacities by 1.5)
@@ -556,7 +408,7 @@ MAX_REDO = 5
 
 def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
     # free spheres: size the particle scene from the checkpointed positions (no packing is redone)
-    pos = np.asarray(arrays["particles_pos"]) if "particles_pos" in arrays else None
+    pos = np.asarray(arrays["sphere_position"]) if "sphere_position" in arrays and scene_model(cfg).scene_needs_positions else None
     if pos is not None and cfg.particles.top_sieve:
         top = cfg.particle_box()
         above = spheres_above_sieve(cfg, pos)
@@ -566,15 +418,16 @@ def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
     scene = scene_from_config(cfg, positions=pos)
     caps = json.loads(attrs.get("particle_scene", "{}") or "{}")
     if scene.particles is not None and caps:
-        scene = _with_particle_scene(scene, dataclasses.replace(scene.particles, **caps))
+        scene = scene.model.with_particle_scene(scene, dataclasses.replace(scene.particles, **caps))
     return scene
 
 
 def _restart_state(cfg: Config, arrays: dict, attrs: dict):
-    arrays = _add_sieve_walls(cfg, arrays)
+    fmt = attrs.get("checkpoint_format", io.CHECKPOINT_FORMAT)
+    arrays = _add_sieve_walls(cfg, stable_checkpoint(scene_model(cfg), arrays, fmt))
     scene = _restart_scene(cfg, arrays, attrs)
-    added = io.fields_added_since(attrs.get("checkpoint_format", io.CHECKPOINT_FORMAT))
-    return scene, state_from_arrays(arrays, _template(cfg, scene, arrays), added)
+    added = io.fields_added_since(fmt)
+    return scene, state_from_checkpoint(scene.model, arrays, _template(cfg, scene, arrays), added, error=io.RunFileError)
 
 
 def checkpoint_state(path, changes: dict | None = None, with_params: bool = False):
@@ -592,12 +445,11 @@ def checkpoint_state(path, changes: dict | None = None, with_params: bool = Fals
         return cfg, scene, state
     origin, _ = _clock_origin(cfg, stored, attrs, state)
     params = params_from_config(cfg, scene)
-    return cfg, scene, state, (with_time_origin(params, origin) if origin != 0.0 else params)
+    return cfg, scene, state, (with_time_origin(params, origin, scene) if origin != 0.0 else params)
 
 
 def _template(cfg: Config, scene: Scene, arrays: dict):
-    field = model_of(scene).positions_field
-    pos = np.asarray(arrays[field]) if field is not None and field in arrays else None
+    pos = np.asarray(arrays["sphere_position"]) if "sphere_position" in arrays else None
     return initial_state(cfg, scene, positions=pos)
 
 

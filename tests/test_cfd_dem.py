@@ -128,7 +128,7 @@ def test_cfd_dem_run_restarts_bitwise(tmp_path):
     fb.run(cfg, restart=tmp_path / "half.h5")
     a, _ = read_checkpoint(tmp_path / "full.h5")
     b, _ = read_checkpoint(tmp_path / "half.h5")
-    assert "gas_eps" in a
+    assert "porosity" in a
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     with fb.open_run(full["path"]) as ds:

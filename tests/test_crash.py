@@ -89,7 +89,7 @@ def _killed_then_restarted(tmp_path, config, mode, fresh=True):
         recorded = ds["diag_step"].values.tolist()
     assert recorded == [0, 10, 20]  # 'record': step 20 is recorded but not checkpointed
     arrays, _ = fb.io.read_checkpoint(killed)
-    assert int(arrays["step"] if "step" in arrays else arrays["fluid_step"]) == checkpoint_step
+    assert int(arrays["step"]) == checkpoint_step
     if not fresh:  # float64 traces the same in any process
         cfg = fb.load_config(config)
         fb.run(cfg, restart=killed)

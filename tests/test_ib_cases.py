@@ -1,7 +1,5 @@
 """Settling sphere in a closed box: the IB drag against Schiller–Naumann, with the confinement
-bounded by the Stokes-flow wall factor (Haberman & Sayre 1958). Walls raise the drag, and less at
-finite Re than in Stokes flow, so the drag factor of the confined sphere lies between 1 and that
-factor (plus the few-per-cent IB excess at these d/h: docs/results/validation.md).
+bounded by the Stokes-flow wall factor (Haberman & Sayre 1958), and the terminal state independent of the density ratio.
 
 (The periodic-box ``sphere`` case has no such bound at finite Re: the wake of the upstream image
 lowers the approach velocity — measured C_D = 0.88 x Schiller–Naumann at Re = 20 in a 4 d box, d/6 —
@@ -14,19 +12,24 @@ from fluidbed_jax.cases.sphere import schiller_naumann
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("rho_ratio", [4.0, 1.05])
-def test_settling_sphere_terminal_velocity(rho_ratio):
-    # 20 d tall: the sphere is terminal (Re changes by 2e-4 over its last 2 d; in a 12 d box by 3 %).
-    # At rho_p / rho_f = 1.05, below the ~1.2 where Uhlmann's explicit inner-fluid form goes unstable,
-    # the same band holds: the terminal velocity depends on Ga and the box alone.
-    out = settling(d_over_dx=6, rho_ratio=rho_ratio, ga=20.0, box=6.0, height=20.0)
-    re_t = out["measured"]["re_terminal"]
-    # drag factor implied by the measured terminal Re: C_D(measured) / C_D_SN(Re_t), with
-    # Ga^2 = (3/4) C_D Re^2 at terminal velocity
-    cd_meas = 4.0 / 3.0 * 20.0**2 / re_t**2
-    factor = cd_meas / schiller_naumann(re_t)
-    assert 1.0 < factor < out["reference"]["confinement_factor_stokes"] * 1.05, (factor, re_t)
-    assert abs(out["measured"]["re_change_last_2d"]) < 0.005  # terminal before the floor is felt
+def test_settling_sphere_terminal_velocity_depends_on_ga_and_box_alone():
+    """At a given Galileo number and box the terminal state does not depend on the density ratio:
+    rho_p / rho_f = 4 and 1.05 (below the ~1.2 where Uhlmann's explicit inner-fluid form goes
+    unstable) reach the same terminal Re, to the 0.5 % a plateau read over the last 2 d allows
+    (measured: 11.886 and 11.891). A force the coupling leaves at constant velocity (a buoyancy
+    counted twice or not at all, an inner-fluid term that does not vanish) shifts the lighter
+    sphere's terminal velocity by rho_f / (rho_p - rho_f) of its weight, 20 times the shift of
+    the heavier one. The walls raise the drag: the factor over Schiller–Naumann is above
+    1 and below the Stokes-flow wall factor (measured 1.026 against 1.52)."""
+    res = {r: settling(d_over_dx=6, rho_ratio=r, ga=20.0, box=6.0, height=20.0) for r in (4.0, 1.05)}
+    re_t = {r: out["measured"]["re_terminal"] for r, out in res.items()}
+    assert re_t[1.05] == pytest.approx(re_t[4.0], rel=5e-3), re_t
+    for r, out in res.items():
+        # 20 d tall: terminal (Re changes by 2e-4 over its last 2 d; in a 12 d box by 3 %)
+        assert abs(out["measured"]["re_change_last_2d"]) < 0.005, (r, out["measured"])
+        # C_D(measured) / C_D_SN(Re_t), with Ga^2 = (3/4) C_D Re^2 at terminal velocity
+        factor = 4.0 / 3.0 * 20.0**2 / re_t[r] ** 2 / schiller_naumann(re_t[r])
+        assert 1.0 < factor < out["reference"]["confinement_factor_stokes"], (r, factor)
 
 
 @pytest.mark.slow

@@ -152,7 +152,7 @@ def test_bed_run_restarted_with_host_transfers(tmp_path):
     fb.run(cfg.replace({"ib.transfer": "host"}), restart=tmp_path / "mixed.h5")
     a, _ = read_checkpoint(tmp_path / "xla.h5")
     b, _ = read_checkpoint(tmp_path / "mixed.h5")
-    assert set(a) == set(b) and int(b["fluid_step"]) == 20
+    assert set(a) == set(b) and int(b["step"]) == 20
     for k in a:
         if np.issubdtype(a[k].dtype, np.floating):
             scale = max(float(np.max(np.abs(a[k]))), 1e-30)

@@ -31,7 +31,7 @@ def _run(cfg, steps):
 
     def body(s, _):
         s = step(s, params)
-        return s, dict(diagnostics(s, params, scene.grid), time=s.time)
+        return s, dict(diagnostics(s, params, scene), time=s.time)
 
     return jax.jit(lambda s: jax.lax.scan(body, s, None, length=steps))(initial_state(cfg, scene))
 

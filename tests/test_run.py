@@ -237,21 +237,28 @@ def test_float64_config_runs_in_float64_without_x64_preset(tmp_path):
     assert p.stdout.strip() == "float64"
 
 
-def test_run_file_of_an_earlier_format_restarts(tmp_path):
-    """``tests/data/run_format0_bed.h5`` was written by the code before ``run.model`` and the
-    CFD-DEM model existed (20 steps of a 3-sphere bed, float64). Continued by today's code to 40
-    steps, it equals today's uninterrupted 40-step run: its config keys and checkpoint names are
-    still understood, a key it lacks takes its default. To float64 round-off, not bitwise: its
-    first 20 steps ran on another machine, and XLA:CPU compiles for the host's CPU features, so the
+@pytest.mark.parametrize("name, fmt", [("run_format0_bed.h5", 0), ("run_format3_bed.h5", 3), ("run_format3_fixed.h5", 3)])
+def test_run_file_of_an_earlier_format_restarts(tmp_path, name, fmt):
+    """Run files of earlier checkpoint formats, 20 steps each in float64: ``run_format0_bed.h5``
+    (a 3-sphere bed written before ``run.model`` and the CFD-DEM model existed) and two of format 3,
+    the last that named its fields by the state's key paths (the same bed, and 2 fixed spheres whose
+    stencils the file holds and a restart rebuilds). Continued by today's code to 40 steps, each
+    equals today's uninterrupted 40-step run: its config keys and checkpoint names are still
+    understood, a key it lacks takes its default. To float64 round-off, not bitwise: its first 20
+    steps may have run on another machine, and XLA:CPU compiles for the host's CPU features, so the
     same step can differ in the last bits (measured: 5e-12 relative after 40 steps on an AVX-512
     host); a field read into the wrong place, or a default that differs, would differ at O(1)."""
     import shutil
     from pathlib import Path
 
-    src = Path(__file__).parent / "data" / "run_format0_bed.h5"
+    import h5py
+
+    src = Path(__file__).parent / "data" / name
+    with h5py.File(src) as f:
+        assert int(np.asarray(f["checkpoint"].attrs.get("checkpoint_format", 0)).reshape(-1)[0]) == fmt
     with fb.open_run(src) as ds:
         stored = fb.run_config(ds)
-    assert "model" not in stored["run"]  # really the earlier format
+    assert fmt > 0 or "model" not in stored["run"]  # really the earlier format
     stored["run"]["steps"] = 40
     cfg = fb.load_config(stored)
     shutil.copy(src, tmp_path / "old.h5")
@@ -343,7 +350,7 @@ for n in (12, 80, 500, 2000):
     pos = jnp.asarray(rng.uniform(0, 0.004, (n, 3)), jnp.float32)
     vel = jnp.asarray(rng.standard_normal((n, 3)), jnp.float32)
     p = type("P", (), {"particles": ParticleParams(jnp.float32(5e-4), jnp.float32(1000.0))})()
-    d = jax.jit(lambda x, v: bed_diagnostics(x, v, p, Grid((8, 8, 8), (0.004, 0.004, 0.004), (("wall", "wall"),) * 3)))(pos, vel)
+    d = jax.jit(lambda x, v: bed_diagnostics(x, v, p.particles.radius, Grid((8, 8, 8), (0.004, 0.004, 0.004), (("wall", "wall"),) * 3)))(pos, vel)
     out.append({k: float(v).hex() for k, v in d.items()})
 print(json.dumps(out))
 """

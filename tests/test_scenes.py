@@ -76,7 +76,7 @@ def test_bed_run_restart_is_bitwise(tmp_path):
     fb.run(cfg, restart=tmp_path / "half.h5")
     a, _ = fb.io.read_checkpoint(tmp_path / "full.h5")
     b, _ = fb.io.read_checkpoint(tmp_path / "half.h5")
-    assert set(a) == set(b) and "particles_pos" in a and "fluid_vel_2" in a
+    assert set(a) == set(b) and "sphere_position" in a and "w" in a
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
     with fb.open_run(full["path"]) as ds:
@@ -173,21 +173,21 @@ def test_restart_may_add_the_sieve(tmp_path):
     sieve = cfg.replace({"particles.top_sieve": True, "run.steps": 20})
     fb.run(sieve, restart=tmp_path / "r.h5", out=tmp_path / "r2.h5")
     after, _ = fb.io.read_checkpoint(tmp_path / "r2.h5")
-    assert before["particles_wall_age"].shape == (12, 5) and after["particles_wall_age"].shape == (12, 6)
-    assert int(after["fluid_step"]) == 20
+    assert before["wall_contact_age"].shape == (12, 5) and after["wall_contact_age"].shape == (12, 6)
+    assert int(after["step"]) == 20
     # the five old walls keep their histories, in their places among the six (unit check of the
     # reordering on a box whose outflow is x_hi: the sieve wall then sits second, not last)
     xcfg = _cfg(particles={"count": 12, "region": [0, 0, 0, 0.0035, 0.003, 0.004]},
                 boundary={"x_lo": "inflow", "x_hi": "outflow", "z_lo": "wall", "z_hi": "wall"})
-    old = {"particles_wall_age": np.arange(5)[None, :].repeat(12, 0) + 1}
-    new = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), old)["particles_wall_age"]
+    old = {"wall_contact_age": np.arange(5)[None, :].repeat(12, 0) + 1}
+    new = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), old)["wall_contact_age"]
     np.testing.assert_array_equal(new[0], [1, 0, 2, 3, 4, 5])  # walls (x lo, x hi = sieve, y lo, y hi, z lo, z hi)
     with pytest.raises(fb.RunFileError, match="added on restart, not removed"):
-        fb.simulate._add_sieve_walls(xcfg, {"particles_wall_age": new})
+        fb.simulate._add_sieve_walls(xcfg, {"wall_contact_age": new})
     # a second restart finds the sieve in the checkpoint (the run file's config now records it)
     fb.run(sieve.replace({"run.steps": 30}), restart=tmp_path / "r2.h5")
     again, stored = fb.io.read_checkpoint(tmp_path / "r2.h5")
-    assert again["particles_wall_age"].shape == (12, 6) and int(again["fluid_step"]) == 30
+    assert again["wall_contact_age"].shape == (12, 6) and int(again["step"]) == 30
     assert stored["particles"]["top_sieve"] and stored["run"]["steps"] == 30
     with fb.open_run(tmp_path / "r2.h5") as ds:
         prev = json.loads(ds.attrs["previous_configs"])

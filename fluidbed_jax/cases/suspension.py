@@ -187,6 +187,32 @@ def suspension(phi=0.437, re=33.3, d_over_dx=8.0, spheres=64, seed=0, time=0.2, 
     return out
 
 
+def frozen_drag(r: dict, at: float, window: float = 0.01) -> dict:
+    """The suspension's arrangement at time ``at`` frozen into a static array: its steady drag
+    (``fluidbed validate random-array``'s solver: the same spheres held fixed, the same grid,
+    kernel, scheme and retraction, the flow turned from z to x) against the moving drag of the
+    chunks within ``window`` s of it, both in convention A over Beetstra's F(phi, Re).
+
+    ``r``: the result of :func:`suspension` with ``keep_positions=True``. Returns ``t`` (the frozen
+    chunk's time), ``static_over_beetstra``, ``moving_over_beetstra`` and ``converged``."""
+    import math
+
+    from ._arrays import steady_periodic
+
+    par, beetstra = r["params"], r["reference"]["beetstra"]
+    L, n, t = par["box_over_d"], par["cells"], r["positions_time"]
+    mu = 1.0 / par["re"]  # the static solver's units: d = 1, rho = 1, U = 1
+    k = int(np.argmin(np.abs(t - at)))
+    x = (r["positions"][k][:, [2, 0, 1]] / D) % L
+    st = steady_periodic(x, 0.5, (L, L, L), (n, n, n), density=1.0, viscosity=mu, velocity=1.0, kernel=par["kernel"],
+                         retraction=par["retraction"], iterations=par["mdf"], scheme=par["scheme"], dtype=par["precision"],
+                         tol=1e-4, cfl=0.25)
+    static = (1.0 - par["phi"]) * st["force_mean"] / (3.0 * math.pi * mu) / beetstra
+    near = np.abs(t - 0.5 * (t[1] - t[0]) - t[k]) <= window  # chunk centres within the window
+    return {"t": float(t[k]), "static_over_beetstra": float(static),
+            "moving_over_beetstra": float(np.mean(r["F_chunks"][near])) / beetstra, "converged": bool(st["converged"])}
+
+
 def _check_state(phi, re, spheres):
     if not 0.0 < phi <= 0.5:
         raise ValueError(f"--phi {phi}: must be in (0, 0.5]")
