@@ -152,6 +152,15 @@ def test_keys_that_shape_the_start_are_refused():
     with pytest.raises(ConfigError, match="inflow ramp"):
         check_request(fb.load_config(bed), "particle_mean_force_z", ["boundary.inflow_velocity"])
     assert check_request(fb.load_config(BED), "particle_mean_force_z", ["boundary.inflow_velocity"], window=(0, 1.0))[1] == (0.0, 8 * 2e-5)
+    # the diameter of CFD-DEM particles sets the initial porosity, that of fixed spheres their stencils
+    cfd = fb.load_config("configs/cpu_bed_cfddem.toml").replace({"particles.count": 20})
+    with pytest.raises(ConfigError, match="initial state depends on it .initial porosity."):
+        check_request(cfd, "particle_mean_force_z", ["particles.diameter"])
+    fixed = fb.load_config("configs/fixed_array.toml").replace({"domain.cells": [16, 16, 16], "particles.count": 2})
+    with pytest.raises(ConfigError, match="precomputed stencils"):
+        check_request(fixed, "particle_mean_force_z", ["particles.diameter"])
+    with pytest.raises(ConfigError, match="allowed: fluid.density, fluid.viscosity, boundary.inflow_velocity, particles.diameter$"):
+        check_request(fixed, "particle_mean_force_z", ["particles.density"])
 
 
 @pytest.mark.slow
