@@ -68,8 +68,8 @@ from .fluid import operators as ops
 from .fluid.step import FluidParams
 from .grid import INFLOW, OUTFLOW, Grid
 from .particles import ParticleParams, ParticleScene, ParticleState, make_advance
+from .tables import MAX_DENSE_CELLS as MAX_DENSE_CELLS  # the dense pressure operator has n_cells^2 entries
 
-MAX_DENSE_CELLS = 4096  # the dense pressure operator has n_cells^2 entries
 POROSITY_FLOOR = 0.2  # eps is clipped below this (a deposit that overfills a node)
 
 

@@ -18,7 +18,8 @@ import typing
 from pathlib import Path
 from typing import Literal
 
-from .grid import BC_KINDS, FACE_NAMES, INFLOW, OUTFLOW, PERIODIC
+from .grid import BC_KINDS, FACE_NAMES, INFLOW, OUTFLOW, PERIODIC, Grid, dct_fft_applicable
+from .tables import DIRECT_RETRACTION, KERNEL_SUPPORT, calibrated_retraction
 
 
 class ConfigError(ValueError):
@@ -381,9 +382,7 @@ class Config:
         mesh there (a wall for the spheres, none for the gas)."""
         size = list(self.domain.size)
         if self.particles.top_sieve and self.fluid.enabled:
-            from .ib.kernels import KERNELS  # lazy: config loading stays free of jax
-
-            gap = self.particles.sieve_gap or sieve_gap(KERNELS[self.ib.kernel][1], self.ib.retraction)
+            gap = self.particles.sieve_gap or sieve_gap(KERNEL_SUPPORT[self.ib.kernel], self.ib.retraction)
             for a, (lo, hi) in enumerate(self.bc):
                 if hi == "outflow":
                     size[a] -= gap * self.spacing[a]
@@ -490,8 +489,6 @@ def default_retraction(cfg: Config) -> float:
     """``ib.retraction`` where a config gives none: for the carried scheme the value calibrated at the
     config's ``d/h`` (:mod:`fluidbed_jax.ib.retraction`; a ``d/h`` or kernel outside the table is
     refused by name), for the direct scheme 0.3 (Breugem 2012)."""
-    from .ib.retraction import DIRECT_RETRACTION, calibrated_retraction
-
     if cfg.ib.scheme == "direct" or not (cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem):
         return DIRECT_RETRACTION
     h = cfg.spacing
@@ -504,6 +501,14 @@ def default_retraction(cfg: Config) -> float:
         raise ConfigError(f"ib.retraction not given, so calibrated from particles.diameter and domain.cells: {e}") from None
 
 
+# The checks that span sections and belong to one model (the immersed boundary's resolution, the
+# CFD-DEM gas cells, closure and explicit drag): :mod:`fluidbed_jax.models` registers one entry that
+# runs the config's model's ``check`` (the models import the physics those checks need; this module
+# imports none). The package's ``__init__`` imports the models, so the entry is there whenever a
+# config is loaded through ``fluidbed_jax``.
+MODEL_CHECKS: list = []
+
+
 def _check_particles(cfg: Config) -> None:
     """The spheres against the box, the grid and the gas (the section's own values: ParticlesSection.check)."""
     pt = cfg.particles
@@ -512,20 +517,8 @@ def _check_particles(cfg: Config) -> None:
     if pt.diameter >= min(cfg.domain.size):
         raise ConfigError(f"particles.diameter = {pt.diameter:g} m: must be smaller than the box's shortest side "
                           f"({min(cfg.domain.size):g} m, domain.size)")
-    h = cfg.spacing
-    if cfg.is_cfd_dem:
-        _check_cfd_dem(cfg)
-    elif cfg.fluid.enabled:
-        if max(h) - min(h) > 1e-6 * max(h):
-            raise ConfigError(f"domain: the immersed boundary needs equal spacing on all axes, got h = {list(h)} m")
-        ratio = pt.diameter / h[0]
-        if ratio < 4.0:
-            raise ConfigError(f"particles.diameter = {pt.diameter:g} m is {ratio:.2f} grid spacings: need >= 4 (refine domain.cells)")
-        if pt.density < MIN_FREE_DENSITY_RATIO * cfg.fluid.density and pt.motion == "free":
-            raise ConfigError(
-                f"particles.density = {pt.density:g}: free spheres need rho_p / rho_f >= {MIN_FREE_DENSITY_RATIO} "
-                f"(got {pt.density / cfg.fluid.density:.3g}; the lowest density ratio measured stable)"
-            )
+    for check in MODEL_CHECKS:  # the model's own checks that span sections
+        check(cfg)
     if pt.hold_mean_velocity and not (pt.motion == "free" and cfg.fluid.enabled and all(k == "periodic" for f in cfg.bc for k in f)):
         raise ConfigError("particles.hold_mean_velocity = true: needs free spheres in fluid in a box periodic on every axis")
     _check_sieve(cfg)
@@ -540,9 +533,7 @@ def _check_sieve(cfg: Config) -> None:
     if pt.top_sieve and any(lo == "outflow" for lo, _ in cfg.bc):
         raise ConfigError("particles.top_sieve = true: an outflow face on a low side is not supported; put it on the high side")
     if pt.sieve_gap and cfg.fluid.enabled:
-        from .ib.kernels import KERNELS  # lazy: config loading stays free of jax
-
-        least = sieve_gap(KERNELS[cfg.ib.kernel][1], cfg.ib.retraction)
+        least = sieve_gap(KERNEL_SUPPORT[cfg.ib.kernel], cfg.ib.retraction)
         if pt.sieve_gap < least:
             raise ConfigError(f"particles.sieve_gap = {pt.sieve_gap:g}: must be 0 (the least gap) or >= {least:g} grid "
                               f"spacings (kernel {cfg.ib.kernel}, retraction {cfg.ib.retraction:g}), so that the "
@@ -582,51 +573,6 @@ def _check_contact_time(cfg: Config) -> None:
                 f"lets a 1 m/s impact overlap {100 * t_c / math.pi / pt.diameter:.1f} % of the diameter (> 5 %); "
                 "raise collisions.substeps or reduce run.dt"
             )
-
-
-def _check_cfd_dem(cfg: Config) -> None:
-    from .cfd_dem import MAX_DENSE_CELLS
-    from .closures.drag import CLOSURES
-
-    pt, c = cfg.particles, cfg.cfd_dem
-    if c.closure not in CLOSURES:
-        raise ConfigError(f"cfd_dem.closure = {c.closure!r}: must be one of {', '.join(CLOSURES)}")
-    if not c.drag_scale > 0:
-        raise ConfigError(f"cfd_dem.drag_scale = {c.drag_scale}: must be > 0 (1 = the closure as published)")
-    if any(abs(a) > 50 for a in c.correction):
-        raise ConfigError(f"cfd_dem.correction = {list(c.correction)}: coefficients of exp(a0 + a1 (1 - eps) + a2 T*) "
-                          "must lie in [-50, 50] (0, 0, 0: the closure as published)")
-    if c.correction[2] != 0 and not cfg.boundary.inflow_velocity > 0:
-        raise ConfigError("cfd_dem.correction: a2 (the granular-temperature term, T* = theta / U0^2) needs an inflow "
-                          "velocity U0 > 0")
-    if pt.motion == "prescribed":
-        raise ConfigError("particles.motion = 'prescribed': run.model = 'cfd-dem' takes 'free' or 'fixed' particles")
-    if (c.mapping == "gaussian") != (c.smoothing_length > 0) or c.smoothing_length < 0:
-        raise ConfigError(f"cfd_dem.smoothing_length = {c.smoothing_length}: must be > 0 (m) with mapping = 'gaussian' "
-                          f"and 0 otherwise (mapping = {c.mapping!r})")
-    if not cfg.fluid.enabled or cfg.fluid.hold_mean_velocity or any(v != 0.0 for v in cfg.fluid.body_force):
-        raise ConfigError("run.model = 'cfd-dem': needs fluid.enabled = true, without hold_mean_velocity or body_force")
-    if pt.hold_mean_velocity:
-        raise ConfigError("particles.hold_mean_velocity: not available with run.model = 'cfd-dem'")
-    h = min(cfg.spacing)
-    if h < 1.5 * pt.diameter:
-        raise ConfigError(f"domain.cells = {list(cfg.domain.cells)}: gas cells of {h * 1e3:.3g} mm are {h / pt.diameter:.2f} "
-                          f"particle diameters; run.model = 'cfd-dem' needs >= 1.5 (about 3 is usual)")
-    # the drag is explicit: the gas's relaxation rate beta / (eps rho) = 18 mu (1 - eps) F_A / (rho d^2)
-    # in a dense packing (eps = 0.36) times dt must stay below 1 (forward Euler: 2 is the stability edge)
-    from .closures.drag import get_closure
-
-    eps = 0.36
-    u = max(cfg.boundary.inflow_velocity, 0.1)
-    fa = float(get_closure(c.closure)(eps, cfg.fluid.density * pt.diameter * u / cfg.fluid.viscosity)) * c.drag_scale
-    rate = 18.0 * cfg.fluid.viscosity * (1.0 - eps) * fa / (cfg.fluid.density * pt.diameter**2)
-    if rate * cfg.run.dt > 1.0:
-        raise ConfigError(f"run.dt = {cfg.run.dt:g}: the explicit drag relaxes the gas at {rate:.3g} 1/s in a packed bed "
-                          f"(dt x rate = {rate * cfg.run.dt:.3g} > 1); allowed run.dt <= {1.0 / rate:.3g} s")
-    n = math.prod(cfg.domain.cells)
-    if n > MAX_DENSE_CELLS:
-        raise ConfigError(f"domain.cells = {list(cfg.domain.cells)}: {n} gas cells; run.model = 'cfd-dem' solves the "
-                          f"pressure densely and allows at most {MAX_DENSE_CELLS}")
 
 
 def _check(cfg: Config) -> None:
@@ -676,9 +622,6 @@ def _check_gas(cfg: Config) -> None:
     if cfg.numerics.poisson == "fft" and any(k != PERIODIC for k in kinds):
         raise ConfigError("numerics.poisson = 'fft': needs periodic boundaries on all faces; use 'dense' or 'auto'")
     if cfg.numerics.poisson == "dct-fft":
-        from .fluid.poisson import dct_fft_applicable
-        from .grid import Grid
-
         why = dct_fft_applicable(Grid(tuple(d.cells), tuple(d.size), cfg.bc))
         if why:
             raise ConfigError(f"numerics.poisson = 'dct-fft': {why}; use 'dense' or 'auto'")

@@ -148,3 +148,14 @@ class Grid:
 
     def has(self, kind: str) -> bool:
         return any(kind in pair for pair in self.bc)
+
+
+def dct_fft_applicable(grid: Grid) -> str | None:
+    """``None`` if ``"dct-fft"`` applies to ``grid``, else the reason it does not."""
+    lo, hi = grid.bc[2]
+    ends = {lo, hi}
+    if OUTFLOW not in ends or not ends - {OUTFLOW} <= {WALL, INFLOW} or len(ends) != 2:
+        return f"z faces ({lo}, {hi}): needs an outflow face at one end of z and a wall or inflow face at the other"
+    if grid.shape[2] % 2:
+        return f"{grid.shape[2]} cells along z: needs an even number"
+    return None

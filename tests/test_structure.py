@@ -104,3 +104,14 @@ def test_no_function_over_90_lines_of_its_own():
             for p in sorted(PACKAGE.rglob("*.py")) for name, line, own, span in _function_lengths(p.read_text())
             if own > 90 or span > 150]
     assert long == []
+
+
+def test_the_config_imports_no_physics():
+    """``config.py`` reads only the bottom floor: the grid's boundary kinds and the tables of kernels,
+    closures and the calibrated retraction (``fluidbed_jax.tables``), which import nothing of the
+    package. The models own the checks that need physics (closures, the IB's resolution)."""
+    modules = _modules()
+    graph = {m: _imports(m, p, modules) for m, p in modules.items()}
+    assert graph["fluidbed_jax.config"] == {"fluidbed_jax.grid", "fluidbed_jax.tables"}
+    assert graph["fluidbed_jax.tables"] == set() and graph["fluidbed_jax.grid"] == set()
+    assert "fluidbed_jax.tables" in graph["fluidbed_jax.ib.kernels"] and "fluidbed_jax.tables" in graph["fluidbed_jax.closures.drag"]

@@ -61,6 +61,7 @@ import jax
 import jax.numpy as jnp
 
 from ..safemath import safe_norm as _norm
+from ..tables import CLOSURE_NAMES
 
 __all__ = [
     "CLOSURES",
@@ -197,6 +198,7 @@ CLOSURES: dict[str, Callable] = {
     "tenneti": tenneti,
     "tang": tang,
 }
+assert tuple(CLOSURES) == CLOSURE_NAMES
 
 
 def get_closure(closure) -> Callable:

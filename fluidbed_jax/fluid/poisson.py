@@ -37,7 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import PartitionSpec as P
 
-from ..grid import INFLOW, OUTFLOW, PERIODIC, WALL, Grid, boundary
+from ..grid import INFLOW, OUTFLOW, PERIODIC, Grid, boundary
+from ..grid import dct_fft_applicable as dct_fft_applicable
 from ..layout import MESH_AXIS, active
 
 NEUMANN = "neumann"
@@ -264,17 +265,6 @@ class _NeumannDirichletFFT:
         # x_{2p} = Re Y_p and x_{N-1-2p} = -Im Y_p: the odd points, in order, are -Im Y reversed.
         x = jnp.stack([Y.real, -Y.imag[..., ::-1]], axis=-1).reshape(Y.shape[:-1] + (self.n,)).astype(dtype)
         return x[..., ::-1] if self.flip else x
-
-
-def dct_fft_applicable(grid: Grid) -> str | None:
-    """``None`` if ``"dct-fft"`` applies to ``grid``, else the reason it does not."""
-    lo, hi = grid.bc[2]
-    ends = {lo, hi}
-    if OUTFLOW not in ends or not ends - {OUTFLOW} <= {WALL, INFLOW} or len(ends) != 2:
-        return f"z faces ({lo}, {hi}): needs an outflow face at one end of z and a wall or inflow face at the other"
-    if grid.shape[2] % 2:
-        return f"{grid.shape[2]} cells along z: needs an even number"
-    return None
 
 
 # Smallest outflow-axis length at which "auto" takes the DCT-IV by FFT (docs/results/speed.md: the

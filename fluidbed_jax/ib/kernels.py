@@ -22,6 +22,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from ..safemath import safe_sqrt as _safe_sqrt
+from ..tables import KERNEL_SUPPORT
 
 # name -> pieces ((upper bound of a = |r|, phi there), ...) in increasing a; phi = 0 beyond the last
 PIECES = {
@@ -58,7 +59,8 @@ roma3 = _from_pieces("roma3", "Roma–Peskin–Berger 3-point kernel, ``r`` in g
 peskin4 = _from_pieces("peskin4", "Peskin's 4-point kernel (cosine-free form), ``r`` in grid spacings (any shape).")
 
 # name -> (1-D function, support width in points, sum of squares)
-KERNELS = {"roma3": (roma3, 3, 0.5), "peskin4": (peskin4, 4, 0.375)}
+KERNELS = {"roma3": (roma3, KERNEL_SUPPORT["roma3"], 0.5), "peskin4": (peskin4, KERNEL_SUPPORT["peskin4"], 0.375)}
+assert set(KERNELS) == set(KERNEL_SUPPORT)
 
 
 def kernel(name: str):

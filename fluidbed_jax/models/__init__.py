@@ -21,6 +21,7 @@ CLI ask it for the step, state, parameters, diagnostics, checkpoint fields and d
 
 from __future__ import annotations
 
+from .. import config as _config
 from .base import AbstractModel as AbstractModel
 from .base import Differentiable as Differentiable
 from .base import Scene as Scene
@@ -52,9 +53,13 @@ def model_for_config(cfg) -> AbstractModel:
     return MODELS["bed" if cfg.particles.motion == "free" else "ib"]
 
 
-def needs_positions(cfg) -> bool:
-    """Whether the config's model starts from sphere positions."""
-    return model_for_config(cfg).name != "fluid"
+def _check_config(cfg) -> None:
+    model_for_config(cfg).check(cfg)
+
+
+# load_config runs the config's model's checks that span sections (fluidbed_jax.config.MODEL_CHECKS)
+if _check_config not in _config.MODEL_CHECKS:
+    _config.MODEL_CHECKS.append(_check_config)
 
 
 def model_of(scene: Scene) -> AbstractModel:

@@ -90,6 +90,10 @@ class AbstractModel(eqx.Module):
     differentiable: ClassVar[dict[str, Differentiable]]
     fixed_start_keys: ClassVar[dict[str, str]] = {}
 
+    def check(self, cfg) -> None:
+        """The model's own checks of a config that span its sections (``ConfigError`` naming the
+        key and what is allowed); run by :func:`fluidbed_jax.config.load_config`."""
+
     @abc.abstractmethod
     def from_config(self, cfg, positions) -> Scene:
         """The scene of ``cfg`` with the spheres starting at ``positions`` ((N, 3) m, or ``None``

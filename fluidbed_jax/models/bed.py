@@ -25,7 +25,7 @@ from ._common import (
     start_particles,
 )
 from .base import Scene
-from .spheres import ib_scene
+from .spheres import check_resolved_spheres, ib_scene
 
 
 @final
@@ -39,6 +39,9 @@ class BedModel(AbstractFreeSpheres):
                          **attribute_fields(force="force", torque="torque", acceleration="accel",
                                             angular_acceleration="alpha", marker_force="marker_force")}
     differentiable = {**gas_keys(lambda p: p.fluid), **particle_keys(lambda p: p.particles)}
+
+    def check(self, cfg) -> None:
+        check_resolved_spheres(cfg)
 
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)

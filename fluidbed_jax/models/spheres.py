@@ -6,6 +6,7 @@ from typing import final
 
 import jax.numpy as jnp
 
+from ..config import MIN_FREE_DENSITY_RATIO, ConfigError
 from ..ib import IBParams, IBScene, IBState, MarkerLayout, Spheres, auto_marker_count, init_ib_state, make_ib_step
 from . import diagnostics as dg
 from ._common import (
@@ -36,6 +37,22 @@ def ib_scene(cfg, grid) -> IBScene:
                    cfg.ib.transfer, cfg.ib.scheme)
 
 
+def check_resolved_spheres(cfg) -> None:
+    """Spheres resolved by the immersed boundary: equal spacing, at least 4 grid spacings per
+    diameter, and free spheres not lighter than the lowest density ratio measured stable."""
+    pt, h = cfg.particles, cfg.spacing
+    if max(h) - min(h) > 1e-6 * max(h):
+        raise ConfigError(f"domain: the immersed boundary needs equal spacing on all axes, got h = {list(h)} m")
+    ratio = pt.diameter / h[0]
+    if ratio < 4.0:
+        raise ConfigError(f"particles.diameter = {pt.diameter:g} m is {ratio:.2f} grid spacings: need >= 4 (refine domain.cells)")
+    if pt.density < MIN_FREE_DENSITY_RATIO * cfg.fluid.density and pt.motion == "free":
+        raise ConfigError(
+            f"particles.density = {pt.density:g}: free spheres need rho_p / rho_f >= {MIN_FREE_DENSITY_RATIO} "
+            f"(got {pt.density / cfg.fluid.density:.3g}; the lowest density ratio measured stable)"
+        )
+
+
 @final
 class SpheresModel(AbstractModel):
     """``IBState``: the gas and spheres that are held fixed or move as prescribed (``IBParams``).
@@ -49,6 +66,9 @@ class SpheresModel(AbstractModel):
     derived_fields = (lambda s: s.stencils,)
     differentiable = {**gas_keys(lambda p: p.fluid), "particles.diameter": Differentiable(lambda p: [p.radius], 0.5)}
     fixed_start_keys = {"particles.diameter": "precomputed stencils"}
+
+    def check(self, cfg) -> None:
+        check_resolved_spheres(cfg)
 
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)
