@@ -208,7 +208,6 @@ def plan_dict(cfg) -> dict:
     from .config import advisories
     from .fluid.poisson import default_poisson_method
     from .grid import Grid
-    from .ib import KERNELS, auto_marker_count
     from .models import model_for_config
 
     g = Grid(tuple(cfg.domain.cells), tuple(cfg.domain.size), cfg.bc)
@@ -220,9 +219,10 @@ def plan_dict(cfg) -> dict:
     peak = 4 * state_bytes
     s = cfg.stability() if fluid else {"velocity_scale": 0.0, "cfl": 0.0, "viscous_number": 0.0}
     pt = cfg.particles
+    model = model_for_config(cfg)
     plan = {
         "name": cfg.run.name,
-        "scene": model_for_config(cfg).describe(cfg),
+        "scene": model.describe(cfg),
         "cells": list(g.shape),
         "n_cells": g.n_cells if fluid else 0,
         "spacing_m": list(g.spacing),
@@ -233,26 +233,14 @@ def plan_dict(cfg) -> dict:
         "chunks": -(-cfg.run.steps // cfg.run.chunk),
         "precision": cfg.run.precision,
         "viscous": cfg.numerics.viscous,
-        "poisson": "dense direct, variable coefficient" if cfg.is_cfd_dem else poisson,
+        "poisson": poisson,
     }
-    if cfg.is_cfd_dem:
-        plan["gas_cell_over_d"] = [h / pt.diameter for h in g.spacing]
-        plan["closure"] = cfg.cfd_dem.closure
-        plan["drag_scale"] = cfg.cfd_dem.drag_scale
     if pt.count > 0:
         plan["spheres"] = pt.count
-        if not cfg.is_cfd_dem:  # resolved spheres only; a CFD-DEM plan states gas_cell_over_d
-            plan["d_over_dx"] = pt.diameter / g.spacing[0]
-        if fluid and not cfg.is_cfd_dem:
-            nl = cfg.ib.markers or auto_marker_count(pt.diameter / 2, g.spacing[0], cfg.ib.retraction)
-            W = KERNELS[cfg.ib.kernel][1]
-            M = nl * pt.count
-            # stencils (corner + 2 x 3 one-dimensional weight vectors, per component) and the
-            # W^3 windows of one transfer, per component
-            ib_bytes = 3 * M * (3 * 4 + 6 * W * nbytes) + 2 * M * W**3 * nbytes
-            plan.update(markers_per_sphere=nl, markers=M, ib_forcing_passes=cfg.ib.iterations,
-                        ib_memory_MB=ib_bytes / 1e6)
-            peak += ib_bytes
+    own, own_bytes = model.plan(cfg, g, nbytes)  # the model's own entries (markers, gas cells, closure)
+    plan.update(own)
+    peak += own_bytes
+    if pt.count > 0:
         plan["collision_substeps_per_step"] = cfg.collisions.substeps
         plan["contact_duration_s"] = cfg.collisions.contact_substeps * cfg.run.dt / cfg.collisions.substeps
         if pt.init == "packed":

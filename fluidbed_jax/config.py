@@ -60,6 +60,9 @@ class DomainSection:
         _positive("domain.cells", self.cells)
         if min(self.cells) < 2:
             raise ConfigError(f"domain.cells = {list(self.cells)}: need at least 2 cells along every axis")
+        if not all(math.isfinite(L / n) and L / n >= 1e-300 for L, n in zip(self.size, self.cells)):
+            raise ConfigError(f"domain.size = {list(self.size)} over domain.cells = {list(self.cells)}: the grid spacing "
+                              "underflows or is not finite; give sizes in m of a physical box")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -491,6 +494,10 @@ def default_retraction(cfg: Config) -> float:
     refused by name), for the direct scheme 0.3 (Breugem 2012)."""
     if cfg.ib.scheme == "direct" or not (cfg.has_particles and cfg.fluid.enabled and not cfg.is_cfd_dem):
         return DIRECT_RETRACTION
+    try:
+        cfg.domain.check()
+    except ConfigError:
+        return DIRECT_RETRACTION  # refused with its own message by the checks that follow
     h = cfg.spacing
     ratio = cfg.particles.diameter / h[0]
     if max(h) - min(h) > 1e-6 * max(h) or ratio < 4.0 or cfg.particles.diameter >= min(cfg.domain.size):

@@ -90,6 +90,7 @@ WRONG = st.one_of(
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(key=st.sampled_from(KEYS), value=WRONG)
 @example(key=("particles", "diameter"), value=5.643803094122362e102)  # once overflowed the solid-fraction check
+@example(key=("domain", "size"), value=[0.0, 0.0, 0.0])  # once divided by a zero spacing before the checks ran
 def test_any_key_any_value_is_accepted_or_refused_by_name(key, value):
     """The loader either accepts a value or raises ConfigError naming the key; never another
     exception (a TypeError from a comparison, a numpy error, ...)."""

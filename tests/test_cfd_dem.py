@@ -152,7 +152,7 @@ def test_cfd_dem_clock_is_origin_plus_step_dt(tmp_path):
     np.testing.assert_array_equal(t, np.float32(1e-5) * np.arange(0, 21, 10, dtype=np.float32))
     drift = 0.5e-5  # half a step ahead, as a running sum's error after ~1e5 steps
     with h5py.File(tmp_path / "a.h5", "r+") as h:
-        h["checkpoint/gas_time"][()] = np.float32(20e-5 + drift)
+        h["checkpoint/time"][()] = np.float32(20e-5 + drift)
     fb.run(cfg, restart=tmp_path / "a.h5")
     with fb.open_run(tmp_path / "a.h5") as ds:
         t = np.asarray(ds["diag_time"])

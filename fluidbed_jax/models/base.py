@@ -119,6 +119,10 @@ class AbstractModel(eqx.Module):
         """What a run of this model is, in a few words (``fluidbed plan``)."""
         return self.name
 
+    def plan(self, cfg, grid, nbytes: int) -> tuple[dict, float]:
+        """``fluidbed plan``'s entries of this model and the bytes its own arrays add to the peak."""
+        return {}, 0.0
+
     def fluid(self, state):
         """The gas of a state (``FluidState``, CFD-DEM's ``GasState``) or ``None``."""
         return None
@@ -191,8 +195,8 @@ def state_from_checkpoint(model: AbstractModel, arrays: dict, template, added: t
     return eqx.tree_at(lambda s: [g(s) for g in getters], template, values)
 
 
-def _numbered(model: AbstractModel, state):
-    """``state`` with its leaves replaced by their flattening order, and the treedef."""
+def _numbered(state):
+    """``state`` with its leaves replaced by their flattening order, and the number of leaves."""
     leaves, treedef = jax.tree_util.tree_flatten(state)
     return jax.tree_util.tree_unflatten(treedef, list(range(len(leaves)))), len(leaves)
 
@@ -200,7 +204,7 @@ def _numbered(model: AbstractModel, state):
 def unmapped_leaves(model: AbstractModel, state) -> list[str]:
     """Key paths of the state's leaves neither stored nor derived (empty for a complete map), and
     of leaves two names share."""
-    numbered, n = _numbered(model, state)
+    numbered, n = _numbered(state)
     paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(state)[0]]
     stored = [get(numbered) for get in model.checkpoint_fields.values()]
     derived = [i for get in model.derived_fields for i in jax.tree_util.tree_leaves(get(numbered))]

@@ -25,7 +25,7 @@ from ._common import (
     start_particles,
 )
 from .base import Scene
-from .spheres import check_resolved_spheres, ib_scene
+from .spheres import check_resolved_spheres, ib_plan, ib_scene
 
 
 @final
@@ -42,6 +42,9 @@ class BedModel(AbstractFreeSpheres):
 
     def check(self, cfg) -> None:
         check_resolved_spheres(cfg)
+
+    def plan(self, cfg, grid, nbytes):
+        return ib_plan(cfg, grid, nbytes)
 
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)

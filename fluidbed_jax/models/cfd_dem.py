@@ -86,6 +86,11 @@ class CFDDEMModel(AbstractFreeSpheres):
             raise ConfigError(f"domain.cells = {list(cfg.domain.cells)}: {n} gas cells; run.model = 'cfd-dem' solves the "
                               f"pressure densely and allows at most {MAX_DENSE_CELLS}")
 
+    def plan(self, cfg, grid, nbytes):
+        """The gas cells in particle diameters and the closure; the pressure is solved densely."""
+        return {"poisson": "dense direct, variable coefficient", "gas_cell_over_d": [h / cfg.particles.diameter for h in grid.spacing],
+                "closure": cfg.cfd_dem.closure, "drag_scale": cfg.cfd_dem.drag_scale}, 0.0
+
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)
         grid = scene_grid(cfg)

@@ -7,6 +7,7 @@ from typing import final
 import jax.numpy as jnp
 
 from ..config import MIN_FREE_DENSITY_RATIO, ConfigError
+from ..tables import KERNEL_SUPPORT
 from ..ib import IBParams, IBScene, IBState, MarkerLayout, Spheres, auto_marker_count, init_ib_state, make_ib_step
 from . import diagnostics as dg
 from ._common import (
@@ -53,6 +54,19 @@ def check_resolved_spheres(cfg) -> None:
         )
 
 
+def ib_plan(cfg, grid, nbytes: int) -> tuple[dict, float]:
+    """The resolved spheres' resolution, markers and the immersed boundary's memory."""
+    pt = cfg.particles
+    nl = cfg.ib.markers or auto_marker_count(pt.diameter / 2, grid.spacing[0], cfg.ib.retraction)
+    W = KERNEL_SUPPORT[cfg.ib.kernel]
+    M = nl * pt.count
+    # stencils (corner + 2 x 3 one-dimensional weight vectors, per component) and the
+    # W^3 windows of one transfer, per component
+    ib_bytes = 3 * M * (3 * 4 + 6 * W * nbytes) + 2 * M * W**3 * nbytes
+    return {"d_over_dx": pt.diameter / grid.spacing[0], "markers_per_sphere": nl, "markers": M,
+            "ib_forcing_passes": cfg.ib.iterations, "ib_memory_MB": ib_bytes / 1e6}, ib_bytes
+
+
 @final
 class SpheresModel(AbstractModel):
     """``IBState``: the gas and spheres that are held fixed or move as prescribed (``IBParams``).
@@ -69,6 +83,9 @@ class SpheresModel(AbstractModel):
 
     def check(self, cfg) -> None:
         check_resolved_spheres(cfg)
+
+    def plan(self, cfg, grid, nbytes):
+        return ib_plan(cfg, grid, nbytes)
 
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)
