@@ -293,7 +293,7 @@ def params_from_config(cfg: Config, scene: Scene):
 
 def initial_state(cfg: Config, scene: Scene, positions=None):
     """The initial state of a scene (``positions`` (N, 3) overrides ``particles.init``)."""
-    if positions is None and scene.model.name != "fluid":
+    if positions is None and scene.model.has_spheres:
         positions = initial_positions(cfg)
     return scene.model.init(cfg, scene, positions)
 

@@ -39,6 +39,7 @@ def test_each_config_runs_its_model(states):
     for name, (scene, state) in states.items():
         assert scene.model is models.MODELS[name] and scene.kind == name
         assert isinstance(state, scene.model.state_type) and models.model_of_state(state) is scene.model
+        assert scene.model.has_spheres == (scene.model.kinematics(state) is not None), name
 
 
 def test_the_checkpoint_map_holds_every_leaf_once(states):
@@ -114,7 +115,7 @@ PARTS = ("particles", "fluid", "gas", "spheres", "force", "torque", "radius", "s
 def test_no_module_outside_models_infers_a_scene_kind():
     """Outside ``models/``, no ``isinstance`` on a model's state or params class, no ``hasattr`` or
     ``getattr`` probing for a part that only some models have, and no comparison of a scene's
-    ``.kind``: they ask the scene's model."""
+    ``.kind`` or a model's ``.name``: they ask the scene's model."""
     # FluidState is also the gas part of the IB and bed states: the sharding finds it inside any state
     names = {m.state_type.__name__ for m in models.MODELS.values()} - {"FluidState"} | {
         "IBParams", "BedParams", "GranularParams", "CFDDEMParams"}
@@ -129,8 +130,9 @@ def test_no_module_outside_models_infers_a_scene_kind():
                 if node.func.id in ("hasattr", "getattr") and len(node.args) > 1 and isinstance(node.args[1], ast.Constant) \
                         and node.args[1].value in PARTS:
                     found.append(f"{path.name}:{node.lineno}: {args}")
-            if isinstance(node, ast.Compare) and isinstance(node.left, ast.Attribute) and node.left.attr == "kind" \
-                    and "scene" in ast.unparse(node.left):
+            if isinstance(node, ast.Compare) and isinstance(node.left, ast.Attribute) and (
+                    (node.left.attr == "kind" and "scene" in ast.unparse(node.left))
+                    or (node.left.attr == "name" and "model" in ast.unparse(node.left))):
                 found.append(f"{path.name}:{node.lineno}: {ast.unparse(node)}")
     assert found == [], found
 

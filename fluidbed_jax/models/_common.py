@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..config import ConfigError
 from ..fluid.operators import apply_velocity_bc
 from ..fluid.poisson import default_poisson_method
 from ..fluid.step import FluidParams, FluidState, zero_state
@@ -29,8 +30,6 @@ def scene_grid(cfg) -> Grid:
 
 def resolved_scene_kw(cfg, grid: Grid) -> dict:
     """The scene fields of a DNS (the resolved gas): solver choices, mean-flow hold and devices."""
-    from ..config import ConfigError
-
     poisson = cfg.numerics.poisson
     if poisson == "auto":
         poisson = default_poisson_method(grid)

@@ -76,6 +76,7 @@ class AbstractModel(eqx.Module):
             restarted config and positions); renaming a state field leaves the file format alone.
         derived_fields: ``state -> subtree`` of leaves a restart rebuilds instead of reading.
         scene_needs_positions: whether :meth:`from_config` sizes capacities from the start positions.
+        has_spheres: whether the model has spheres (its :meth:`init` starts from their positions).
         differentiable: config key -> :class:`Differentiable`, the keys gradients may take.
         fixed_start_keys: differentiable keys that also shape the initial state (refused as
             gradient keys: the start is held fixed), with the reason.
@@ -87,6 +88,7 @@ class AbstractModel(eqx.Module):
     checkpoint_fields: ClassVar[dict[str, Callable]]
     derived_fields: ClassVar[tuple[Callable, ...]] = ()
     scene_needs_positions: ClassVar[bool] = False
+    has_spheres: ClassVar[bool] = True
     differentiable: ClassVar[dict[str, Differentiable]]
     fixed_start_keys: ClassVar[dict[str, str]] = {}
 

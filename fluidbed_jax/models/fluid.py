@@ -29,6 +29,7 @@ class FluidModel(AbstractModel):
     name = "fluid"
     state_type = FluidState
     diagnostic_groups = ("fluid",)
+    has_spheres = False
     checkpoint_fields = gas_fields(lambda s: s)
     differentiable = gas_keys(lambda p: p)
 
