@@ -67,10 +67,14 @@ def named_fields(state, pkg: str = "fluidbed_jax") -> dict:
     if models is not None and hasattr(models, "checkpoint_arrays"):
         model = models.model_of_state(state)
         named = {k: np.asarray(v) for k, v in models.checkpoint_arrays(model, state).items()}
-        legacy = {old: stable for old, stable in models.key_path_names(model).items()}
-    else:  # key paths, translated by today's map
-        legacy = new_models.key_path_names(new_models.MODELS[_kind_of(state)])
-        named = {legacy[k]: v for k, v in by_path.items() if k in legacy}
+        # the leaves the map does not store, found by position (their key paths may have moved)
+        numbered = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(state), list(range(len(leaves))))
+        stored = {get(numbered) for get in model.checkpoint_fields.values()}
+        paths = list(by_path)
+        named.update({"derived:" + paths[i]: by_path[paths[i]] for i in range(len(paths)) if i not in stored})
+        return named
+    legacy = new_models.key_path_names(new_models.MODELS[_kind_of(state)])  # key paths, translated by today's map
+    named = {legacy[k]: v for k, v in by_path.items() if k in legacy}
     named.update({"derived:" + k: v for k, v in by_path.items() if k not in legacy})
     return named
 

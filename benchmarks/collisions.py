@@ -82,7 +82,7 @@ def time_scene(scene, st, params, steps, repeats, dtype):
         def run(s, advance=advance):
             def body(s, _):
                 new = advance(s, params, z, z, DT)
-                return new, (new.contacts, jnp.any(new.nbr_pos != s.nbr_pos), new.overflow)
+                return new, (new.contacts, jnp.any(new.neighbours.reference != s.neighbours.reference), new.overflow)
 
             return jax.lax.scan(body, s, None, length=steps)
 

@@ -35,6 +35,7 @@ def _fail(msg: str, code: int = EXIT_BAD_INPUT):
 def _cmd_run(args) -> int:
     from .config import ConfigError, load_config
     from .io import RunFileError, open_run
+    from .models import model_for_config
     from .plotting import plot_run
     from .simulate import SimulationError, run
 
@@ -57,7 +58,7 @@ def _cmd_run(args) -> int:
     if "cfl" in d:
         print(
             f"  final: max|u| = {d['max_velocity']:.4g} m/s, CFL = {d['cfl']:.3g}, KE = {d['kinetic_energy']:.4g} J, "
-            f"max|div {'(eps u)' if cfg.is_cfd_dem else 'u'}| h/max|u| = {d['relative_divergence']:.2e}, "
+            f"max|div {model_for_config(cfg).continuity}| h/max|u| = {d['relative_divergence']:.2e}, "
             f"outflow - inflow = {d['outflow_minus_inflow']:.3e} m^3/s"
         )
     if "bed_height_mean" in d:
@@ -267,8 +268,9 @@ def _cmd_analyze(args) -> int:
     if args.every < 1 or args.cell_diameters <= 0 or args.t_start < 0 or (args.t_end is not None and args.t_end < args.t_start):
         return _fail("--every must be >= 1, --cell-diameters > 0, --t-start >= 0 and --t-end >= --t-start")
     try:
-        if _is_cfd_dem_run(args.run):
-            return _bed_only(args)
+        model = _run_model(args.run)
+        if not model.resolved_forces:
+            return _bed_only(args, model)
         ds, summary = analyze(args.run, t_start=args.t_start, t_end=args.t_end, every=args.every,
                               cell_diameters=args.cell_diameters)
     except RunFileError as exc:
@@ -321,12 +323,14 @@ def _cmd_calibrate(args) -> int:
     return 0
 
 
-def _is_cfd_dem_run(path) -> bool:
+def _run_model(path):
+    """The model that wrote a run file."""
     from .config import load_config
     from .io import open_run, run_config
+    from .models import model_for_config
 
     with open_run(path) as ds:
-        return load_config(run_config(ds)).is_cfd_dem
+        return model_for_config(load_config(run_config(ds)))
 
 
 def _scaled(x, k):
@@ -345,15 +349,16 @@ def _bed_line(b) -> str:
             f"rms {1e3 * b['bed_height_rms']:.2f} mm")
 
 
-def _bed_only(args) -> int:
-    """A CFD-DEM run has no resolved force to test closures against: its bed statistics only."""
+def _bed_only(args, model) -> int:
+    """A run without a resolved force on its spheres (CFD-DEM, granular) has none to test closures
+    against: its bed statistics only."""
     from .analysis import bed_statistics
 
-    summary = {"model": "cfd-dem", "bed": bed_statistics(args.run, t_start=args.t_start, t_end=args.t_end)}
+    summary = {"model": model.name, "bed": bed_statistics(args.run, t_start=args.t_start, t_end=args.t_end)}
     if args.json:
         print(json.dumps(json_safe(summary)))
     else:
-        print(f"{args.run}: a CFD-DEM run (the a-priori closure test needs a DNS run); bed statistics")
+        print(f"{args.run}: a {model.name} run (the a-priori closure test needs a DNS bed run); bed statistics")
         print(_bed_line(summary["bed"]))
     return 0
 

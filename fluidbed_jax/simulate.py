@@ -37,7 +37,7 @@ from .models.diagnostics import PARTICLE_DIAGNOSTICS as PARTICLE_DIAGNOSTICS
 from .models.diagnostics import bed_diagnostics as bed_diagnostics
 from .models.diagnostics import fluid_diagnostics as fluid_diagnostics
 from .particles import faces_from_bc, reallocate
-from .particles.state import wall_faces
+from .particles.state import WallHistory, add_walls, wall_faces
 from .recorder import Recorder
 from .recorder import state_arrays as state_arrays  # the checkpoint contents (re-exported)
 from .scene import (
@@ -186,13 +186,8 @@ def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
             f"--restart: the checkpoint's spheres have {have} walls, the config {len(want)}: particles.top_sieve "
             "may be added on restart, not removed (spheres may rest on it)"
         )
-    keep = [want.index(w) for w in plain]
-    out = dict(arrays)
-    for name, arr in hist.items():
-        full = np.zeros((arr.shape[0], len(want)) + arr.shape[2:], arr.dtype)
-        full[:, keep] = arr
-        out[name] = full
-    return out
+    walls = add_walls(WallHistory(*(hist[k] for k in WALL_HISTORY_FIELDS)), plain, want)
+    return {**arrays, **{k: np.asarray(getattr(walls, a)) for k, a in zip(WALL_HISTORY_FIELDS, ("age", "impact", "spring"))}}
 
 
 def _check_restart_compatible(cfg: Config, stored: dict) -> None:

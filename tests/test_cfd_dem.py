@@ -78,10 +78,11 @@ def test_packed_bed_pressure_gradient_is_ergun(porosity):
     """A fixed homogeneous bed (FCC lattice, gas cells of 2 unit cells) at two superficial velocities
     below minimum fluidization: with the Ergun closure the steady model-A momentum balance is Ergun's
     equation, so the pressure gradient over the bed's inner cells equals it to round-off (a wrong
-    deposit, interpolation, drag sign or porosity weighting shows at O(1))."""
+    deposit, interpolation, drag sign or porosity weighting shows at O(1)). The other velocity, 0.1 m/s at
+    porosity 0.45, is tested through the CLI (test_validate_cli)."""
     from fluidbed_jax.cases.cfd_dem_cases import ergun_gradient, packed_bed
 
-    for u0 in (0.1, 0.2):
+    for u0 in (0.2,) if porosity == 0.45 else (0.1, 0.2):
         r = packed_bed(u0=u0, porosity=porosity, closure="ergun_wen_yu", steps=100)
         assert r["measured"]["porosity"] == pytest.approx(porosity, rel=1e-12)
         assert r["measured"]["pressure_gradient"] == pytest.approx(ergun_gradient(porosity, u0), rel=1e-10)
@@ -114,7 +115,7 @@ CFD_BED = {
 
 
 @pytest.mark.slow
-def test_cfd_dem_run_restarts_bitwise(tmp_path):
+def test_cfd_dem_run_restarts_bitwise(tmp_path, capsys):
     """The unresolved model through the run driver: the run file layout of a bed (gas fields on the
     coarse cells, particles, bed diagnostics) and a restart equal to the uninterrupted run bitwise."""
     import fluidbed_jax as fb
@@ -134,6 +135,16 @@ def test_cfd_dem_run_restarts_bitwise(tmp_path):
     with fb.open_run(full["path"]) as ds:
         assert ds["p"].shape[1:] == (2, 2, 4) and ds["particle_force"].shape[1:] == (30, 3)
         assert np.all(np.isfinite(ds["bed_height_mean"].values)) and np.all(ds["pressure_drop"].values[1:] > 0)
+        heights = ds["bed_height_mean"].values
+    # analyze: a CFD-DEM run has no resolved force, so its bed statistics only, over the whole run
+    import json
+
+    from fluidbed_jax.cli import main
+
+    assert main(["analyze", str(full["path"]), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["model"] == "cfd-dem" and set(summary) == {"model", "bed"}
+    assert summary["bed"]["mean"]["bed_height_mean"] == pytest.approx(float(np.mean(heights)), rel=1e-6)
 
 
 @pytest.mark.slow

@@ -70,7 +70,7 @@ def collide_pair(va, vb, wa, wb, n, *, ra=R, rb=R, rho_a=RHO, rho_b=RHO, e=0.97,
     pos = np.stack([xa - va * t, xb - vb * t])
     params = ParticleParams(jnp.asarray([ra, rb]), jnp.asarray([rho_a, rho_b]), e, mu, beta0, gravity=(0.0, 0.0, 0.0))
     st = _run(PAIR_SCENE, pos, np.stack([va, vb]), np.stack([wa, wb]), params, steps=2)
-    assert not np.any(np.asarray(st.age)), "contact still open"
+    assert not np.any(np.asarray(st.pair_history.age)), "contact still open"
     ref = hard_sphere_collision(
         *(jnp.asarray(x) for x in (va, vb, wa, wb, n)),
         mass_a=_mass(ra, rho_a), mass_b=_mass(rb, rho_b), radius_a=ra, radius_b=rb, e=e, mu=mu, beta0=beta0,
@@ -168,7 +168,7 @@ def test_wall_matches_hard_sphere(name, angle, w0, stick):
     pos = (np.array([20 * R, 20 * R, R]) - v0 * 3.37 * H)[None, :]
     params = ParticleParams(R, RHO, 0.97, 0.1, 0.33, gravity=(0.0, 0.0, 0.0))
     st = _run(WALL_SCENE, pos, v0[None, :], w0[None, :], params, steps=2)
-    assert not np.any(np.asarray(st.wall_age))
+    assert not np.any(np.asarray(st.wall_history.age))
     rv, rw, st_ref = hard_sphere_wall_collision(
         jnp.asarray(v0), jnp.asarray(w0), jnp.array([0.0, 0.0, 1.0]), mass=_mass(R, RHO), radius=R, e=0.97, mu=0.1, beta0=0.33
     )
@@ -214,7 +214,7 @@ def test_gradients_through_a_collision():
         va = velocities(speed, angle)
         xb = jnp.full((3,), 20 * R)
         st = init_state(PAIR_SCENE, np.zeros((2, 3)))
-        st = dataclasses.replace(st, pos=jnp.stack([xb + 2 * R * n - va * 3.37 * H, xb]), vel=jnp.stack([va, jnp.zeros(3)]))
+        st = st.with_kinematics(pos=jnp.stack([xb + 2 * R * n - va * 3.37 * H, xb]), vel=jnp.stack([va, jnp.zeros(3)]))
         params = ParticleParams(R, RHO, e, mu, beta0, gravity=(0.0, 0.0, 0.0))
         st = jax.lax.scan(lambda s, _: (adv(s, params, z, z, DT), None), st, None, length=2)[0]
         return weights @ jnp.stack([st.vel[0, 0], st.vel[0, 1], R * st.omega[0, 2]])
@@ -310,7 +310,7 @@ def test_granular_gas_conserves_momentum_and_loses_energy():
         st = adv(st, params, z, z, DT)
         assert not did_overflow(st)
         ks.append(float(kinetic_energy(st, params)))
-        contacts += int(np.sum(np.asarray(st.age) > 0))
+        contacts += int(np.sum(np.asarray(st.pair_history.age) > 0))
     assert contacts > 10  # contacts open at step ends
     assert np.abs(m * np.asarray(st.vel).sum(axis=0)).max() < 1e-14 * m * 64
     assert max(ks) <= k0 * (1 + 1e-12)

@@ -96,3 +96,8 @@ def test_the_in_memory_and_models_examples_run():
     assert "particles.density" in sorted(model.differentiable)
     np.testing.assert_array_equal(np.asarray(models.checkpoint_arrays(model, state)["sphere_position"]),
                                   np.asarray(positions, np.float32))
+    ps = state.particles  # the particle-state block
+    assert ps.pos.shape == (6, 3) and ps.neighbours.capacity == scene.particles.max_neighbours
+    assert ps.wall_history.age.shape == (6, len(scene.particles.walls))
+    still = ps.with_kinematics(vel=0.0 * ps.vel + 1.0)
+    assert float(still.vel[0, 0]) == 1.0 and still.pos is ps.pos

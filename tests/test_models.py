@@ -59,10 +59,21 @@ def test_the_checkpoint_map_holds_every_leaf_once(states):
 
 def test_old_key_path_names_translate_to_the_same_leaves(states):
     """A format <= 3 file named its fields by key path: each old name the map derives is the key
-    path of the very leaf its stable name stores (so an old file's arrays land where they belong)."""
+    path of the very leaf its stable name stores (so an old file's arrays land where they belong).
+    The collision resolver's state was flat then: today's ``kinematics.pos`` was ``pos``, and so on
+    (``LEGACY_ATTRIBUTES``; the committed format-3 files in test_run restart through it)."""
+    from fluidbed_jax.particles.state import LEGACY_ATTRIBUTES
+
+    def old_path(path):
+        keys = [str(getattr(k, "name", getattr(k, "idx", k))) for k in path]
+        for i in range(len(keys) - 1):
+            if (keys[i], keys[i + 1]) in LEGACY_ATTRIBUTES:
+                keys[i : i + 2] = [LEGACY_ATTRIBUTES[keys[i], keys[i + 1]]]
+                break
+        return "_".join(keys)
+
     for name, (scene, state) in states.items():
-        by_path = {jax.tree_util.keystr(p, simple=True, separator="_"): leaf
-                   for p, leaf in jax.tree_util.tree_flatten_with_path(state)[0]}
+        by_path = {old_path(p): leaf for p, leaf in jax.tree_util.tree_flatten_with_path(state)[0]}
         stored = state_arrays(state)
         legacy = models.key_path_names(scene.model)
         assert set(legacy.values()) == set(stored), name

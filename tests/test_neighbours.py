@@ -61,7 +61,7 @@ def test_overflow_is_reported_and_reallocation_fixes_it():
     assert did_overflow(st) and "max_neighbours" in overflow_reasons(st)
     big, st = reallocate(small_k, st)
     assert big.max_neighbours > 3 and not did_overflow(st)
-    assert pairs_from_list(st.nbr, n) == brute_force_pairs(pos, big.cutoff, box, big.periodic)
+    assert pairs_from_list(st.neighbours.idx, n) == brute_force_pairs(pos, big.cutoff, box, big.periodic)
 
 
 def _gas(n_side=4, L=6e-3, seed=3):
@@ -93,13 +93,13 @@ def test_rebuilds_and_reallocation_keep_every_contact_and_its_history():
     grown, rebuilds = [], 0
     for _ in range(20):
         ref = jitted_advance(ample)(ref, params, z, z, 1e-5)
-        old, built = scene, np.asarray(st.nbr_pos)
+        old, built = scene, np.asarray(st.neighbours.reference)
         scene, st = step_checked(scene, st, params, z, z, 1e-5)
-        rebuilds += int(scene == old and not np.array_equal(np.asarray(st.nbr_pos), built))
+        rebuilds += int(scene == old and not np.array_equal(np.asarray(st.neighbours.reference), built))
         if scene != old:
             grown.append((old.max_neighbours, scene.max_neighbours, old.max_contacts, scene.max_contacts))
         must = brute_force_pairs(np.asarray(st.pos), 2 * R + 0.5 * scene.skin, box, scene.periodic)
-        assert must <= pairs_from_list(st.nbr, n)
+        assert must <= pairs_from_list(st.neighbours.idx, n)
     assert not did_overflow(ref) and not did_overflow(st)
     assert grown, "the tight scene never overflowed: the test does not test reallocation"
     assert scene.max_contacts > tight.max_contacts
@@ -113,7 +113,7 @@ def test_scenes_that_cannot_collide_skip_the_search():
     one = particle_scene(1, (1e-2, 1e-2, 1e-2), (W, W, O), R, [[5e-3, 5e-3, 5e-3]])
     assert one.search == "none" and one.max_neighbours == 0 and one.max_contacts == 0
     st = init_state(one, [[5e-3, 5e-3, 5e-3]])
-    assert st.nbr.shape == (1, 0)
+    assert st.neighbours.idx.shape == (1, 0)
     few = particle_scene(5, (1e-2, 1e-2, 1e-2), (P, P, P), R)
     assert few.search == "all" and few.max_neighbours == 4 and few.max_wall_contacts == 0
     periodic_one = particle_scene(1, (1e-2, 1e-2, 1e-2), (P, P, P), R)
@@ -123,3 +123,22 @@ def test_scenes_that_cannot_collide_skip_the_search():
     # No contact possible: closed-form free flight of the symplectic-Euler substeps.
     t, k = 1e-3, periodic_one.substeps
     np.testing.assert_allclose(np.asarray(st.pos[0]), [5e-3 + 0.1 * t, 5e-3, 5e-3 - 9.81 * t * t * (1 + 1 / k) / 2], rtol=1e-12)
+
+
+def test_add_walls_keeps_each_wall_history_in_its_column():
+    """A sieve added to a scene (walls by axis, then side): each old wall's history moves to that
+    wall's column of the new order, the new wall's column is empty, and removing a wall is refused."""
+    from fluidbed_jax.particles import WallHistory, add_walls
+
+    old = ((0, 0), (0, 1), (2, 0))  # x walls and the distributor
+    new = ((0, 0), (0, 1), (2, 0), (2, 1))  # plus a sieve at the top
+    rng = np.random.default_rng(3)
+    hist = WallHistory(np.array([[1, 2, 3], [4, 5, 6]], np.int32), rng.normal(size=(2, 3, 3)), rng.normal(size=(2, 3, 3)))
+    out = add_walls(hist, old, new)
+    np.testing.assert_array_equal(out.age, [[1, 2, 3, 0], [4, 5, 6, 0]])
+    np.testing.assert_array_equal(np.asarray(out.spring)[:, :3], hist.spring)
+    assert not np.any(np.asarray(out.impact)[:, 3]) and out.age.dtype == np.int32
+    mid = add_walls(WallHistory(hist.age[:, [0, 2]], hist.impact[:, [0, 2]], hist.spring[:, [0, 2]]), ((0, 0), (2, 0)), new)
+    np.testing.assert_array_equal(mid.age, [[1, 0, 3, 0], [4, 0, 6, 0]])  # the wall between keeps none
+    with pytest.raises(ValueError, match="only adds walls"):
+        add_walls(out, new, old)

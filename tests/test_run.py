@@ -389,7 +389,7 @@ def _sabotaged(monkeypatch, breaks):
             if not breaks(scene):
                 return new
             ps = new.particles
-            ps = dataclasses.replace(ps, pos=ps.pos * jnp.nan, overflow=ps.overflow | OVERFLOW_BITS["max_contacts"])
+            ps = dataclasses.replace(ps.with_kinematics(pos=ps.pos * jnp.nan), overflow=ps.overflow | OVERFLOW_BITS["max_contacts"])
             return dataclasses.replace(new, particles=ps)
 
         return run

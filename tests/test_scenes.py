@@ -275,7 +275,7 @@ def test_wall_collision_parameters_apply_to_walls_only(tmp_path):
     scene = scene_from_config(cfg)
     st = initial_state(cfg, scene)
     v0 = jnp.asarray([[0.0, 0.0, -0.3], [0.0, 0.0, 0.3], [0.0, 0.0, -0.3]])
-    st = dataclasses.replace(st, particles=dataclasses.replace(st.particles, vel=v0))
+    st = dataclasses.replace(st, particles=st.particles.with_kinematics(vel=v0))
     st = advance(scene, st, params_from_config(cfg, scene), 20, chunk=20)
     v = np.asarray(st.particles.vel)
     np.testing.assert_allclose(v[:, 2], [0.5 * 0.3, -0.9 * 0.3, 0.9 * 0.3], rtol=1e-10)

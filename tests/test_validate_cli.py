@@ -1,7 +1,9 @@
-"""Every ``fluidbed validate`` case through the command line at a tiny size: it exits 0 and prints
-one JSON object with the documented keys, finite measurements, and, where the tiny size still has
-a tight reference, the reference met. (Each case's accuracy at full size is tested elsewhere:
-tests/test_ib_validation.py, tests/test_cfd_dem.py, tests/test_collisions.py, ...)"""
+"""Every ``fluidbed validate`` case through the command line at a tiny size, in the default suite: it
+exits 0 and prints one JSON object with the documented keys and finite measurements, and a value
+of it meets a reference with a tolerance that follows from the method's error at that size (for the
+immersed boundary, first order in h/d: within h/d of the reference, plus the spread of the
+published laws where several apply). Each case's accuracy at full size is tested elsewhere
+(tests/test_ib_validation.py, tests/test_cfd_dem.py, tests/test_collisions.py, ...)."""
 
 import json
 import math
@@ -13,22 +15,37 @@ from fluidbed_jax.cli import main
 
 KEYS = {"case", "params", "measured", "reference", "error", "wall_s"}
 
-# the tiny options of each case, and a check that still holds at that size (None: finite only)
+# the tiny options of each case, and a check that holds at that size
 TINY = {
     # second order in space: 2.5e-3 at n = 16 (1.0e-2 at 8, 6.4e-4 at 32)
     "taylor-green": ([], lambda v: v["error"]["relative_l2"] < 4e-3),
     "duct": (["--aspect", "0", "--n", "8"], lambda v: v["measured"]["mean_velocity_ratio"] == pytest.approx(1 + 2 / 64, rel=1e-8)),
-    "sc-array": (["--d-over-dx", "4.5", "--tol", "1e-3", "--mdf", "1"], None),  # d/h 4.47: in the calibrated table
-    "random-array": (["--spheres", "4", "--d-over-dx", "4", "--tol", "1e-2", "--mdf", "1"], None),
-    "suspension": (["--spheres", "32", "--d-over-dx", "4.5", "--time", "0.0004"], None),
-    "sphere": (["--re", "20", "--d-over-dx", "4", "--box", "3", "--tol", "1e-2", "--mdf", "1"], None),
-    "settling": (["--d-over-dx", "4", "--box", "3", "--height", "8"], None),
-    "ten-cate": (["--d-over-dx", "3", "--retraction", "0.3"], None),  # below the calibrated table's d/h
+    # d/h 4.47 (in the calibrated table): K within h/d = 0.22 of Zick & Homsy (measured -0.146)
+    "sc-array": (["--d-over-dx", "4.5", "--tol", "1e-3", "--mdf", "1"], lambda v: abs(v["error"]["K_relative"]) < 0.22),
+    # 4 spheres at d/4: within h/d = 0.25 of Beetstra, plus the static laws' spread of 0.15 (measured +0.22)
+    "random-array": (["--spheres", "4", "--d-over-dx", "4", "--tol", "1e-2", "--mdf", "1"],
+                     lambda v: abs(v["error"]["F_relative_beetstra"]) < 0.40),
+    # 32 spheres at d/4.5 over 40 steps: within h/d = 0.22 of Beetstra plus the laws' spread (measured -0.09)
+    "suspension": (["--spheres", "32", "--d-over-dx", "4.5", "--time", "0.0004"],
+                   lambda v: abs(v["error"]["F_relative_beetstra"]) < 0.37),
+    # Re 20 at d/4 in a periodic box of 3 d: within h/d = 0.25 of Clift, Grace & Weber (measured +0.088)
+    "sphere": (["--re", "20", "--d-over-dx", "4", "--box", "3", "--tol", "1e-2", "--mdf", "1"],
+               lambda v: abs(v["error"]["cd_relative"]) < 0.25),
+    # the walls of a 3 d box only slow the sphere: its Re below the unbounded one, by less than half (measured -0.26)
+    "settling": (["--d-over-dx", "4", "--box", "3", "--height", "8"],
+                 lambda v: -0.5 < v["error"]["re_terminal_relative_unbounded"] < 0),
+    # d/3, below the calibrated table's d/h: the peak within h/d = 1/3 of the measured one (measured -0.18)
+    "ten-cate": (["--d-over-dx", "3", "--retraction", "0.3"], lambda v: abs(v["error"]["u_max_relative"]) < 1 / 3),
     # the three-parameter hard-sphere model: e_n of a head-on impact to 1e-10
     "collision": (["--angle", "0"], lambda v: abs(v["measured"]["en"] - 0.97) < 1e-10),
     # a fixed bed: Ergun's gradient to round-off in the homogeneous interior once the gas is steady
-    "packed-bed": (["--steps", "100"], lambda v: abs(v["error"]["relative_to_ergun"]) < 1e-10),
-    "min-fluidization": (["--layers", "9", "--ramp-time", "0.01"], None),
+    "packed-bed": (["--u0", "0.1", "--steps", "100"], lambda v: abs(v["error"]["relative_to_ergun"]) < 1e-10),
+    # the stack's interior porosity is the simple-cubic 1 - pi/6 (it has just begun to lift: 1.7e-5 off); its
+    # ends need a faster gas than the homogeneous U_mf (+13.6 % at 18 layers, the share doubling at 9) and the
+    # fast ramp lags (measured +0.33)
+    "min-fluidization": (["--layers", "9", "--ramp-time", "0.01"],
+                         lambda v: abs(v["measured"]["porosity"] - (1 - math.pi / 6)) < 1e-3
+                         and 0 < v["error"]["u_mf_relative"] < 0.5),
     # Newton's law with the closure, first order in dt: 1e-5 relative at dt = 1e-5 s
     "settling-cfddem": (["--time", "0.01"], lambda v: abs(v["error"]["final_relative"]) < 1e-4),
 }
@@ -48,7 +65,6 @@ def test_every_case_has_a_tiny_setting():
     assert set(TINY) == set(CASES)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(TINY))
 def test_validate_case_through_the_cli(case, capsys):
     args, check = TINY[case]
@@ -56,5 +72,4 @@ def test_validate_case_through_the_cli(case, capsys):
     v = json.loads(capsys.readouterr().out)
     assert set(v) == KEYS and v["case"] == case
     assert v["measured"] and _finite(v["measured"]), v["measured"]
-    if check is not None:
-        assert check(v), v
+    assert check(v), v

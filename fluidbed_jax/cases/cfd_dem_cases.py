@@ -284,7 +284,9 @@ def min_fluidization(closure="beetstra", ramp_time=0.1, substeps=4, layers=18, p
     x = np.stack(np.meshgrid(c, c, (np.arange(layers) + 0.5) * D, indexing="ij"), -1).reshape(-1, 3)
     n = len(x)
     faces = (("periodic", "periodic"), ("periodic", "periodic"), ("wall", "open"))
-    pscene = particle_scene(n, size, faces, D / 2, x, substeps=substeps, contact_substeps=substeps)
+    # the stack stays packed until it lifts, where the case stops: its contacts keep their count, so one
+    # size of the substep loop serves (each further size is one more compiled copy of the loop)
+    pscene = particle_scene(n, size, faces, D / 2, x, substeps=substeps, contact_substeps=substeps, loop_buckets=1)
     scene = cd.CFDDEMScene(grid, pscene, closure, precision)
     dt = 1e-5
     u_top = 1.5 * u_ref0

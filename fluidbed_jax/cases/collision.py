@@ -119,7 +119,7 @@ def collision(en=0.97, mu=0.1, beta0=0.33, angle=30.0, speed=1.0, wall=0, precis
     wall_s = time.perf_counter() - t0
     if did_overflow(state):
         raise RuntimeError(f"collision case: resolver overflow {int(state.overflow)}")
-    if np.any(np.asarray(state.age)) or np.any(np.asarray(state.wall_age)):
+    if np.any(np.asarray(state.pair_history.age)) or np.any(np.asarray(state.wall_history.age)):
         raise RuntimeError("collision case: the contact had not ended after the run")
 
     v = np.asarray(state.vel, np.float64)

@@ -3,6 +3,8 @@ static scene, parameters and start, and the stable checkpoint names of the gas a
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -144,24 +146,28 @@ def gas_fields(at, tendency: bool = True, porosity: bool = False) -> dict:
 
 
 def kinematics_fields(at) -> dict:
+    """The spheres' centres, velocities and spins (``at``: state -> its ``pos``, ``vel``, ``omega``
+    holder, the IB's ``Spheres`` or the resolver's ``Kinematics``)."""
     return {"sphere_position": lambda s: at(s).pos, "sphere_velocity": lambda s: at(s).vel,
             "sphere_spin": lambda s: at(s).omega}
 
 
-# The collision resolver's state: stable name -> ParticleState attribute.
+# The collision resolver's state: stable name -> path from the ParticleState.
 PARTICLE_STATE_NAMES = {
-    "neighbours": "nbr", "neighbour_reference": "nbr_pos",
-    "contact_age": "age", "contact_impact": "impact", "contact_spring": "spring", "contact_normal": "normal",
-    "wall_contact_age": "wall_age", "wall_contact_impact": "wall_impact", "wall_contact_spring": "wall_spring",
-    "escaped": "escaped", "overflow": "overflow", "contact_count": "contacts", "max_overlap": "max_overlap",
+    "neighbours": ("neighbours", "idx"), "neighbour_reference": ("neighbours", "reference"),
+    "contact_age": ("pair_history", "age"), "contact_impact": ("pair_history", "impact"),
+    "contact_spring": ("pair_history", "spring"), "contact_normal": ("pair_history", "normal"),
+    "wall_contact_age": ("wall_history", "age"), "wall_contact_impact": ("wall_history", "impact"),
+    "wall_contact_spring": ("wall_history", "spring"),
+    "escaped": ("escaped",), "overflow": ("overflow",), "contact_count": ("contacts",), "max_overlap": ("max_overlap",),
 }
 # a sieve added on restart inserts an empty history per new wall into these (along axis 1)
 WALL_HISTORY_FIELDS = ("wall_contact_age", "wall_contact_impact", "wall_contact_spring")
 
 
 def particle_fields(at) -> dict:
-    out = kinematics_fields(at)
-    out.update({n: (lambda s, a=a: getattr(at(s), a)) for n, a in PARTICLE_STATE_NAMES.items()})
+    out = kinematics_fields(lambda s: at(s).kinematics)
+    out.update({n: (lambda s, path=path: functools.reduce(getattr, path, at(s))) for n, path in PARTICLE_STATE_NAMES.items()})
     return out
 
 

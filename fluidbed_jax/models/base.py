@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..grid import Grid
+from ..particles.state import LEGACY_ATTRIBUTES
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +81,9 @@ class AbstractModel(eqx.Module):
         differentiable: config key -> :class:`Differentiable`, the keys gradients may take.
         fixed_start_keys: differentiable keys that also shape the initial state (refused as
             gradient keys: the start is held fixed), with the reason.
+        resolved_forces: whether the force on each sphere comes from the resolved gas (the a-priori
+            test of closures, ``fluidbed analyze``, needs it; a CFD-DEM run has bed statistics only).
+        continuity: the field whose divergence the gas's continuity equation holds at zero.
     """
 
     name: ClassVar[str]
@@ -91,6 +95,8 @@ class AbstractModel(eqx.Module):
     has_spheres: ClassVar[bool] = True
     differentiable: ClassVar[dict[str, Differentiable]]
     fixed_start_keys: ClassVar[dict[str, str]] = {}
+    resolved_forces: ClassVar[bool] = True
+    continuity: ClassVar[str] = "u"
 
     def check(self, cfg) -> None:
         """The model's own checks of a config that span its sections (``ConfigError`` naming the
@@ -229,5 +235,15 @@ class _Path:
 
 def key_path_names(model: AbstractModel) -> dict[str, str]:
     """The format <= 3 checkpoint name of each stored field -> its stable name: the state's key
-    path joined by "_" (``fluid_vel_0``, ``particles_pos``), read off each getter's path."""
-    return {"_".join(get(_Path())._parts): name for name, get in model.checkpoint_fields.items()}
+    path joined by "_" (``fluid_vel_0``, ``particles_pos``), read off each getter's path, with the
+    resolver state's parts at their attributes of those formats
+    (:data:`fluidbed_jax.particles.state.LEGACY_ATTRIBUTES`)."""
+    return {"_".join(_legacy_parts(get(_Path())._parts)): name for name, get in model.checkpoint_fields.items()}
+
+
+def _legacy_parts(parts: tuple) -> tuple:
+    for i in range(len(parts) - 1):
+        legacy = LEGACY_ATTRIBUTES.get(parts[i : i + 2])
+        if legacy is not None:
+            return parts[:i] + (legacy,) + parts[i + 2 :]
+    return parts

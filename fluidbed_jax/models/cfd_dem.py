@@ -44,6 +44,8 @@ class CFDDEMModel(AbstractFreeSpheres):
     differentiable = {**gas_keys(lambda p: p.fluid), **particle_keys(lambda p: p.particles),
                       "cfd_dem.drag_scale": Differentiable(lambda p: [p.drag_scale])}
     fixed_start_keys = {"particles.diameter": "initial porosity"}
+    resolved_forces = False  # the closures give the force
+    continuity = "(eps u)"
 
     def check(self, cfg) -> None:
         """The gas cells against the particles, the closure and correction, the mapping, the explicit

@@ -45,6 +45,7 @@ class GranularModel(AbstractFreeSpheres):
     diagnostic_groups = ("particles", "contacts")
     checkpoint_fields = {**particle_fields(lambda s: s.particles), "time": lambda s: s.time, "step": lambda s: s.step}
     differentiable = particle_keys(lambda p: p.particles)
+    resolved_forces = False  # no gas
 
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)

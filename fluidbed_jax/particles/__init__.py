@@ -28,8 +28,13 @@ from .resolver import particle_scene as particle_scene
 from .resolver import reallocate as reallocate
 from .resolver import step_checked as step_checked
 from .state import OVERFLOW_BITS as OVERFLOW_BITS
+from .state import Kinematics as Kinematics
+from .state import NeighbourList as NeighbourList
+from .state import PairHistory as PairHistory
 from .state import ParticleParams as ParticleParams
 from .state import ParticleScene as ParticleScene
 from .state import ParticleState as ParticleState
+from .state import WallHistory as WallHistory
+from .state import add_walls as add_walls
 from .state import check_params as check_params
 from .state import faces_from_bc as faces_from_bc

@@ -45,7 +45,7 @@ import numpy as np
 from ._util import cross3, dot3, gathered_distance2, minimum_image, norm3, row, safe_divide, safe_norm
 from .contact import contact_coefficients, contact_force
 from .neighbours import all_pairs, cell_list, cell_list_jit, host_neighbour_stats, remap_history
-from .state import OVERFLOW_BITS, ParticleParams, ParticleScene, ParticleState
+from .state import OVERFLOW_BITS, Kinematics, NeighbourList, PairHistory, ParticleParams, ParticleScene, ParticleState, WallHistory
 
 # Successive sizes of the substep loop's buckets shrink by this factor, so a step's loop runs over at
 # most twice its contacts (ratio 4 left a fluidized bed with just over a quarter of its slots filled
@@ -226,8 +226,9 @@ def _bounds(lay: _Layout, state: ParticleState, b: _Bodies, sp) -> _Bounds:
     overlap = jnp.zeros((lay.N,), dtype)
     gap0 = wgap0 = normals = offsets = None
     if lay.pairs_on:
-        gap0 = _pair_gap(lay, sp, b, state.nbr)  # the current list holds every open contact
-        overlap = jnp.maximum(overlap, jnp.max(jnp.where(state.nbr < lay.N, -gap0, 0.0), axis=1))
+        nbr = state.neighbours.idx
+        gap0 = _pair_gap(lay, sp, b, nbr)  # the current list holds every open contact
+        overlap = jnp.maximum(overlap, jnp.max(jnp.where(nbr < lay.N, -gap0, 0.0), axis=1))
     if lay.walls_on:
         normals = jnp.asarray(lay.normals, dtype)
         offsets = jnp.asarray(lay.offsets, dtype)
@@ -246,7 +247,7 @@ def _refresh_list(lay: _Layout, state: ParticleState, b: _Bodies, bd: _Bounds, s
     ``skin/2 - s`` since the last build, carrying the contact histories over by neighbour id.
     Returns ``(nbr, nbr_pos, hist, bits, gap0)``."""
     scene = lay.scene
-    nbr, nbr_pos, bits, gap0 = state.nbr, state.nbr_pos, bd.bits, bd.gap0
+    nbr, nbr_pos, bits, gap0 = state.neighbours.idx, state.neighbours.reference, bd.bits, bd.gap0
     if not (lay.pairs_on and scene.search == "cells"):
         return nbr, nbr_pos, hist, bits, gap0
     disp = jnp.max(safe_norm(minimum_image(sp - nbr_pos, scene.box, scene.periodic)))
@@ -303,13 +304,13 @@ def _wall_list(lay: _Layout, state: ParticleState, b: _Bodies, bd: _Bounds, s_i,
     wf = jnp.where(wvalid, wslot % W, 0).astype(jnp.int32)
     wn = normals[wf].T
     wget = lambda x: x.reshape((N * W,) + x.shape[2:]).at[wslot].get(mode="fill", fill_value=0)  # noqa: E731
-    one = jnp.ones((Q,), dtype)
+    one, wh = jnp.ones((Q,), dtype), state.wall_history
     p = b.p
     part = dict(
         ia=jnp.where(wvalid, wslot // W, N).astype(jnp.int32), ib=jnp.full((Q,), N, jnp.int32),
         wall=jnp.ones((Q,), bool), wn=wn, woff=offsets[wf],
         e=p.wall_restitution * one, mu=p.wall_friction * one, beta0=p.wall_tangential_restitution * one,
-        valid=wvalid, hist=History(wget(state.wall_age), wget(state.wall_impact).T, wget(state.wall_spring).T, wn),
+        valid=wvalid, hist=History(wget(wh.age), wget(wh.impact).T, wget(wh.spring).T, wn),
     )  # fmt: skip
     return part, wslot, n_wclose, bits
 
@@ -413,7 +414,8 @@ def make_advance(scene: ParticleScene):
         sp = sg(state.pos)
         b = b._replace(R_p=_pad(b.R), im_p=_pad(b.inv_m), iI_p=_pad(b.inv_I))
         bd = _bounds(lay, state, b, sp)
-        hist = (state.age, state.impact, state.spring, state.normal)
+        ph = state.pair_history
+        hist = (ph.age, ph.impact, ph.spring, ph.normal)
         nbr, nbr_pos, hist, bits, gap0 = _refresh_list(lay, state, b, bd, sp, hist)
         local = jnp.maximum(bd.u, jnp.max(_pad(bd.u)[nbr], axis=1)) if lay.pairs_on else bd.u
         s_i = jnp.maximum(scene.margin_factor * b.dt * (local + bd.amag * b.dt), 0.01 * scene.radius_max)  # (N,)
@@ -437,18 +439,16 @@ def make_advance(scene: ParticleScene):
             if scene.search == "cells":
                 disp = jnp.max(safe_norm(minimum_image(sg(pos1) - nbr_pos, box, periodic)))
                 bits = bits | _bit(disp >= 0.5 * scene.skin, "stale_list")
-        wall_age, wall_impact, wall_spring = state.wall_age, state.wall_impact, state.wall_spring
+        wh = state.wall_history
         if lay.walls_on:
-            wh = hists.pop(0)
-            wall_age = _store(state.wall_age, wslot, wh[0])
-            wall_impact, wall_spring = _store(state.wall_impact, wslot, wh[1].T), _store(state.wall_spring, wslot, wh[2].T)
+            h = hists.pop(0)
+            wh = WallHistory(_store(wh.age, wslot, h[0]), _store(wh.impact, wslot, h[1].T), _store(wh.spring, wslot, h[2].T))
         L = row(jnp.asarray(box, pos1.dtype), 2)
         outside = jnp.any(row(~per, 2) & ((pos1 < 0) | (pos1 > L)), axis=1)
         pos = jnp.where(row(per, 2), jnp.mod(pos1, L), pos1) if any(periodic) else pos1
         return ParticleState(
-            pos=pos, vel=vel, omega=omega, nbr=nbr, nbr_pos=nbr_pos, age=hist[0], impact=hist[1], spring=hist[2],
-            normal=hist[3], wall_age=wall_age, wall_impact=wall_impact, wall_spring=wall_spring,
-            escaped=state.escaped | outside, overflow=bits, contacts=jnp.stack([n_close, n_wclose]),
+            kinematics=Kinematics(pos, vel, omega), neighbours=NeighbourList(nbr, nbr_pos), pair_history=PairHistory(*hist),
+            wall_history=wh, escaped=state.escaped | outside, overflow=bits, contacts=jnp.stack([n_close, n_wclose]),
             max_overlap=bd.max_overlap,
         )  # fmt: skip
 
@@ -580,10 +580,10 @@ def init_state(scene: ParticleScene, pos, vel=None, omega=None, dtype=None) -> P
         nbr = jnp.zeros((N, 0), jnp.int32)
     pos = jnp.where(row(scene.periodic, 2), jnp.mod(pos, row(jnp.asarray(scene.box, dtype), 2)), pos)
     return ParticleState(
-        pos=pos, vel=vel, omega=omega, nbr=nbr, nbr_pos=pos,
-        age=jnp.zeros((N, K), jnp.int32), impact=jnp.zeros((N, K, 3), dtype), spring=jnp.zeros((N, K, 3), dtype),
-        normal=jnp.zeros((N, K, 3), dtype),
-        wall_age=jnp.zeros((N, W), jnp.int32), wall_impact=jnp.zeros((N, W, 3), dtype), wall_spring=jnp.zeros((N, W, 3), dtype),
+        kinematics=Kinematics(pos, vel, omega), neighbours=NeighbourList(nbr, pos),
+        pair_history=PairHistory(jnp.zeros((N, K), jnp.int32), jnp.zeros((N, K, 3), dtype), jnp.zeros((N, K, 3), dtype),
+                                 jnp.zeros((N, K, 3), dtype)),
+        wall_history=WallHistory(jnp.zeros((N, W), jnp.int32), jnp.zeros((N, W, 3), dtype), jnp.zeros((N, W, 3), dtype)),
         escaped=jnp.zeros((N,), bool), overflow=jnp.asarray(bits, jnp.int32), contacts=jnp.zeros((2,), jnp.int32),
         max_overlap=jnp.zeros((), dtype),
     )  # fmt: skip
@@ -644,8 +644,9 @@ def reallocate(scene: ParticleScene, state: ParticleState, failed: ParticleState
             K = max(K, min(int(math.ceil(factor * scene.max_neighbours)), scene.n - 1))
         new = dataclasses.replace(new, cell_capacity=M, max_neighbours=K)
         nbr, _, _, bits = cell_list_jit(state.pos, new)
-        age, impact, spring, normal = remap_history(state.nbr, nbr, scene.n, state.age, state.impact, state.spring, state.normal)
-        state = dataclasses.replace(state, nbr=nbr, nbr_pos=state.pos, age=age, impact=impact, spring=spring, normal=normal)
+        ph = state.pair_history
+        ph = PairHistory(*remap_history(state.neighbours.idx, nbr, scene.n, ph.age, ph.impact, ph.spring, ph.normal))
+        state = dataclasses.replace(state, neighbours=NeighbourList(nbr, state.pos), pair_history=ph)
     return new, dataclasses.replace(state, overflow=jnp.asarray(bits, jnp.int32))
 
 

@@ -140,27 +140,114 @@ class ParticleScene:
         return tuple(max(1, int(math.floor(L / self.cutoff))) for L in self.box)
 
 
-class ParticleState(eqx.Module):
-    """Arrays only. ``N`` spheres, ``K = scene.max_neighbours``, ``W = len(scene.walls)``."""
+class Kinematics(eqx.Module):
+    """The spheres' motion: ``N`` centres, velocities and spins."""
 
     pos: jnp.ndarray  # (N, 3) centre, m
     vel: jnp.ndarray  # (N, 3) m/s
     omega: jnp.ndarray  # (N, 3) angular velocity, rad/s
-    nbr: jnp.ndarray  # (N, K) int32 neighbour ids, N = empty slot
-    nbr_pos: jnp.ndarray  # (N, 3) positions when the neighbour list was built, m
+
+
+class NeighbourList(eqx.Module):
+    """A neighbour list in the manner of jax-md's ``partition.NeighborList``: ``idx[i]`` holds the ids
+    of the spheres within the cutoff of sphere ``i`` (``N``: an empty slot), built at the centres
+    ``reference``. Its capacity is static (the width of ``idx``, ``ParticleScene.max_neighbours``);
+    a build that ran out of it sets the ``cell_capacity`` or ``max_neighbours`` bit of
+    :attr:`ParticleState.overflow`, and a sphere that moved more than skin/2 from ``reference`` sets
+    ``stale_list``: the step is then rerun after :func:`fluidbed_jax.particles.reallocate`."""
+
+    idx: jnp.ndarray  # (N, K) int32
+    reference: jnp.ndarray  # (N, 3) centres when the list was built, m
+
+    @property
+    def capacity(self) -> int:
+        return self.idx.shape[1]
+
+
+class PairHistory(eqx.Module):
+    """Contact histories of the listed pairs, in the neighbour slots of :class:`NeighbourList` (a pair's
+    history lives in the slot of its lower id)."""
+
     age: jnp.ndarray  # (N, K) int32 substeps in contact (0: no contact), capped at contact_substeps
     impact: jnp.ndarray  # (N, K, 3) collision-phase tangential vector c (dimensionless)
     spring: jnp.ndarray  # (N, K, 3) enduring-phase tangential spring, m
     normal: jnp.ndarray  # (N, K, 3) contact normal frozen at impact (collision phase)
-    wall_age: jnp.ndarray  # (N, W) int32
-    wall_impact: jnp.ndarray  # (N, W, 3)
-    wall_spring: jnp.ndarray  # (N, W, 3) m
+
+
+class WallHistory(eqx.Module):
+    """Sphere–wall contact histories, one column per wall of ``ParticleScene.walls``."""
+
+    age: jnp.ndarray  # (N, W) int32
+    impact: jnp.ndarray  # (N, W, 3)
+    spring: jnp.ndarray  # (N, W, 3) m
+
+
+class ParticleState(eqx.Module):
+    """Arrays only. ``N`` spheres, ``K = scene.max_neighbours``, ``W = len(scene.walls)``.
+
+    ``pos``, ``vel`` and ``omega`` read the :class:`Kinematics`; replace them there
+    (:meth:`with_kinematics`).
+    """
+
+    kinematics: Kinematics
+    neighbours: NeighbourList
+    pair_history: PairHistory
+    wall_history: WallHistory
     escaped: jnp.ndarray  # (N,) bool: the centre crossed an open face (or went through a wall); in a bed step
     # also a sphere whose IB markers' kernel support reaches an outflow face (coupled.py)
-    overflow: jnp.ndarray  # () int32 bit mask, see OVERFLOW_BITS
+    overflow: jnp.ndarray  # () int32 bit mask, see OVERFLOW_BITS: the neighbour list's and the step's capacities
     contacts: jnp.ndarray  # (2,) int32: close pairs and sphere–wall candidates in the last step
     max_overlap: jnp.ndarray  # () largest overlap / d (sphere–sphere or sphere–wall) at a step start since
     # the last reset (the run driver resets it every chunk): the run-time check of the contact stiffness
+
+    @property
+    def pos(self) -> jnp.ndarray:
+        return self.kinematics.pos
+
+    @property
+    def vel(self) -> jnp.ndarray:
+        return self.kinematics.vel
+
+    @property
+    def omega(self) -> jnp.ndarray:
+        return self.kinematics.omega
+
+    def with_kinematics(self, pos=None, vel=None, omega=None) -> "ParticleState":
+        """This state with the given centres, velocities or spins (the others kept)."""
+        k = self.kinematics
+        new = Kinematics(k.pos if pos is None else pos, k.vel if vel is None else vel, k.omega if omega is None else omega)
+        return dataclasses.replace(self, kinematics=new)
+
+
+# The pre-split attribute of each ParticleState field (checkpoints of formats <= 3 name fields by
+# the state's key paths, which ran through these).
+LEGACY_ATTRIBUTES = {
+    ("kinematics", "pos"): "pos", ("kinematics", "vel"): "vel", ("kinematics", "omega"): "omega",
+    ("neighbours", "idx"): "nbr", ("neighbours", "reference"): "nbr_pos",
+    ("pair_history", "age"): "age", ("pair_history", "impact"): "impact", ("pair_history", "spring"): "spring",
+    ("pair_history", "normal"): "normal",
+    ("wall_history", "age"): "wall_age", ("wall_history", "impact"): "wall_impact",
+    ("wall_history", "spring"): "wall_spring",
+}
+
+
+def add_walls(history: WallHistory, walls, new_walls) -> WallHistory:
+    """The wall histories of ``walls`` (``(axis, side)`` in the order of ``ParticleScene.walls``) for
+    the walls ``new_walls``, a superset (a sieve added to a scene): every new wall's column empty, the
+    others kept."""
+    walls, new_walls = tuple(walls), tuple(new_walls)
+    if history.age.shape[1] != len(walls):
+        raise ValueError(f"the history has {history.age.shape[1]} walls, not the {len(walls)} of {walls}")
+    missing = [w for w in walls if w not in new_walls]
+    if missing:
+        raise ValueError(f"walls {missing} would be removed: add_walls only adds walls")
+    keep = jnp.asarray([new_walls.index(w) for w in walls], jnp.int32)
+
+    def widen(arr):
+        arr = jnp.asarray(arr)
+        return jnp.zeros((arr.shape[0], len(new_walls)) + arr.shape[2:], arr.dtype).at[:, keep].set(arr)
+
+    return WallHistory(widen(history.age), widen(history.impact), widen(history.spring))
 
 
 class ParticleParams(eqx.Module):
