@@ -63,8 +63,11 @@ def test_host_transfers_equal_xla(name, kernel):
             np.testing.assert_array_equal(np.take(b, [0, b.shape[c] - 1], axis=c), 0.0)
 
 
+@pytest.mark.slow
 def test_host_transfer_derivatives_equal_xla():
-    """Reverse mode in the field and the marker positions, and forward mode, through both paths."""
+    """Reverse mode in the field and the marker positions, and forward mode, through both paths (slow:
+    four compilations of the transfers' derivatives; the values of both paths are compared in the
+    default suite)."""
     grid = GRIDS["bed"]
     X = _markers(grid, 120, 4)
     fields = _fields(grid, 5)

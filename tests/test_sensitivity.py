@@ -34,13 +34,11 @@ def _tg_mean_ke(nu, steps, dt, ke0):
 
 def test_viscosity_gradient_of_decaying_taylor_green():
     """d<KE>/d(viscosity) of the decaying Taylor-Green vortex: against the decay of the discrete mode
-    (the explicit time step's error: O(nu lam dt)^2 ~ 1e-4 relative here), against a central difference
-    (step 1e-4 relative: truncation ~1e-8), forward mode equal to reverse mode, and the segmented
-    (recomputing) backward pass equal to the stored one."""
+    (the explicit time step's error: O(nu lam dt)^2 ~ 1e-4 relative here) and against a central
+    difference (step 1e-4 relative: truncation ~1e-8). The other ways to the same gradient are in
+    :func:`test_every_mode_gives_the_same_taylor_green_gradient` (slow)."""
     cfg = fb.load_config(TG)
     rev = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"])
-    fwd = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], mode="forward")
-    stored = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], segment=0)
     g = rev["gradient"]["fluid.viscosity"]
     # 1/2 rho int(u^2 + v^2) dV of the TG field (<u^2 + v^2> = 1/2), as the diagnostic sums it: from
     # face values averaged to cell centres, which scales the mode's amplitude by cos(h/2)
@@ -50,14 +48,25 @@ def test_viscosity_gradient_of_decaying_taylor_green():
     assert g == pytest.approx(dmean, rel=5e-4)
     f, theta = make_objective(cfg, "kinetic_energy", ["fluid.viscosity"])
     assert g == pytest.approx(_central_difference(f, theta, "fluid.viscosity", 1e-4), rel=1e-6)
+    with pytest.raises(fb.ConfigError, match="reverse mode only"):
+        sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], mode="forward", checkpointing="recursive")
+
+
+@pytest.mark.slow
+def test_every_mode_gives_the_same_taylor_green_gradient():
+    """Forward mode equal to reverse mode, the segmented (recomputing) backward pass equal to the
+    stored one, and diffrax's RecursiveCheckpointAdjoint driving the same steps: the same value and
+    gradient."""
+    cfg = fb.load_config(TG)
+    rev = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"])
+    g = rev["gradient"]["fluid.viscosity"]
+    fwd = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], mode="forward")
+    stored = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], segment=0)
     assert fwd["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
     assert stored["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
-    # diffrax's RecursiveCheckpointAdjoint driving the same steps: the same value and gradient
     rec = sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], checkpointing="recursive", checkpoints=5)
     assert rec["value"] == pytest.approx(rev["value"], rel=1e-13)
     assert rec["gradient"]["fluid.viscosity"] == pytest.approx(g, rel=1e-12)
-    with pytest.raises(fb.ConfigError, match="reverse mode only"):
-        sensitivity(cfg, "kinetic_energy", ["fluid.viscosity"], mode="forward", checkpointing="recursive")
 
 
 BED = {

@@ -3,15 +3,38 @@ exits 0 and prints one JSON object with the documented keys and finite measureme
 of it meets a reference with a tolerance that follows from the method's error at that size (for the
 immersed boundary, first order in h/d: within h/d of the reference, plus the spread of the
 published laws where several apply). Each case's accuracy at full size is tested elsewhere
-(tests/test_ib_validation.py, tests/test_cfd_dem.py, tests/test_collisions.py, ...)."""
+(tests/test_ib_validation.py, tests/test_cfd_dem.py, tests/test_collisions.py, ...).
+
+The cases run once (:func:`results`). All but ``IN_PROCESS`` run in a second process with XLA's
+LLVM optimisation off (``FAST_COMPILE``): their cost is compilation (over 90 % of it), which that
+halves, and their steps are too few for the slower code to matter. The values agree with the
+optimised build's to round-off (settling's terminal Re: 8.99750343654304 against ...3054)."""
 
 import json
 import math
+import os
+import subprocess
+import sys
+import time
 
 import pytest
 
 from fluidbed_jax.cases import CASES
+
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+# each case through the CLI's entry point, its stdout one JSON line per case (the test process's jax settings)
+RUNNER = """
+import contextlib, io, json, sys, time
+import jax
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_numpy_rank_promotion", "raise")
 from fluidbed_jax.cli import main
+for case, args in json.loads(sys.argv[1]).items():
+    out, t0 = io.StringIO(), time.perf_counter()
+    with contextlib.redirect_stdout(out):
+        rc = main(["validate", case, *args, "--json"])
+    print(json.dumps({"case": case, "rc": rc, "out": out.getvalue(), "s": time.perf_counter() - t0}), flush=True)
+"""
 
 KEYS = {"case", "params", "measured", "reference", "error", "wall_s"}
 
@@ -65,11 +88,48 @@ def test_every_case_has_a_tiny_setting():
     assert set(TINY) == set(CASES)
 
 
+# cases whose cost is their steps rather than their compilation: run in the test process, with
+# XLA's optimisation, while the others run in the second process
+IN_PROCESS = ("min-fluidization",)
+
+
+@pytest.fixture(scope="module")
+def results():
+    """Each case's exit status and JSON. Printed with ``-s``: the wall time of all twelve together,
+    and each case's own."""
+    import contextlib
+    import io
+
+    from fluidbed_jax.cli import main
+
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + FAST_COMPILE).strip())
+    t0 = time.perf_counter()
+    fast = {c: a for c, (a, _) in sorted(TINY.items()) if c not in IN_PROCESS}
+    p = subprocess.Popen([sys.executable, "-c", RUNNER, json.dumps(fast)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env=env)
+    out = {}
+    try:
+        for case in IN_PROCESS:
+            buf, t1 = io.StringIO(), time.perf_counter()
+            with contextlib.redirect_stdout(buf):
+                rc = main(["validate", case, *TINY[case][0], "--json"])
+            out[case] = {"case": case, "rc": rc, "out": buf.getvalue(), "s": time.perf_counter() - t1}
+        stdout, stderr = p.communicate(timeout=600)
+    finally:
+        p.kill()
+    assert p.returncode == 0, stderr[-3000:]
+    out.update({r["case"]: r for r in map(json.loads, stdout.splitlines())})
+    print(f"validate cases: {time.perf_counter() - t0:.1f} s for {len(out)}:",
+          ", ".join(f"{c} {r['s']:.1f}" for c, r in sorted(out.items())))
+    return out
+
+
 @pytest.mark.parametrize("case", sorted(TINY))
-def test_validate_case_through_the_cli(case, capsys):
+def test_validate_case_through_the_cli(case, results):
     args, check = TINY[case]
-    assert main(["validate", case, *args, "--json"]) == 0
-    v = json.loads(capsys.readouterr().out)
+    r = results[case]
+    assert r["rc"] == 0
+    v = json.loads(r["out"])
     assert set(v) == KEYS and v["case"] == case
     assert v["measured"] and _finite(v["measured"]), v["measured"]
     assert check(v), v
