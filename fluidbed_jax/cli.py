@@ -387,6 +387,8 @@ def _cmd_validate(args) -> int:
         out = fn(**kwargs)
     except ValueError as exc:
         return _fail(str(exc))
+    except RuntimeError as exc:  # the case's run went unstable or ran out of a capacity (step and quantity named)
+        return _fail(f"validate {args.case}: {exc}", EXIT_UNSTABLE)
     if args.json:
         print(json.dumps(out))
     else:

@@ -133,3 +133,18 @@ def test_validate_case_through_the_cli(case, results):
     assert set(v) == KEYS and v["case"] == case
     assert v["measured"] and _finite(v["measured"]), v["measured"]
     assert check(v), v
+
+
+def test_a_case_that_goes_unstable_exits_1_with_its_message(monkeypatch, capsys):
+    """A case's run that fails (a non-finite force, named with its step) is one message and exit
+    status 1, not a traceback."""
+    from fluidbed_jax import cases
+    from fluidbed_jax.cli import main
+
+    def unstable(**kw):
+        raise RuntimeError("non-finite sphere force after step 140")
+
+    monkeypatch.setitem(cases.CASES, "sc-array", (unstable, cases.CASES["sc-array"][1]))
+    assert main(["validate", "sc-array", "--json"]) == 1
+    err = capsys.readouterr().err
+    assert "validate sc-array: non-finite sphere force after step 140" in err and "Traceback" not in err
