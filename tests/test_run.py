@@ -212,11 +212,7 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     assert main(["plan", str(cfgfile), "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
     assert plan["n_cells"] == 8 * 6 * 16
-    _check_memory_plan(fb.load_config(cfgfile))
-    assert main(["validate", "duct", "--aspect", "0", "--n", "8", "--json"]) == 0
-    v = json.loads(capsys.readouterr().out)
-    assert set(v) == {"case", "params", "measured", "reference", "error", "wall_s"}
-    assert v["measured"]["mean_velocity_ratio"] == pytest.approx(1 + 2 / 64, rel=1e-8)
+    _check_memory_plan(fb.load_config(cfgfile))  # validate: tests/test_validate_cli.py
 
 
 @pytest.mark.slow
@@ -237,9 +233,10 @@ def test_float64_config_runs_in_float64_without_x64_preset(tmp_path):
     assert p.stdout.strip() == "float64"
 
 
-@pytest.mark.parametrize("name, fmt", [("run_format0_bed.h5", 0), ("run_format3_bed.h5", 3), ("run_format3_fixed.h5", 3)])
+@pytest.mark.parametrize("name, fmt", [pytest.param("run_format0_bed.h5", 0, marks=pytest.mark.slow), ("run_format3_bed.h5", 3),
+                                       ("run_format3_fixed.h5", 3)])
 def test_run_file_of_an_earlier_format_restarts(tmp_path, name, fmt):
-    """Run files of earlier checkpoint formats, 20 steps each in float64: ``run_format0_bed.h5``
+    """Run files of earlier checkpoint formats (format 0 in the slow suite), 20 steps each in float64: ``run_format0_bed.h5``
     (a 3-sphere bed written before ``run.model`` and the CFD-DEM model existed) and two of format 3,
     the last that named its fields by the state's key paths (the same bed, and 2 fixed spheres whose
     stencils the file holds and a restart rebuilds). Continued by today's code to 40 steps, each
