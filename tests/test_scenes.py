@@ -179,11 +179,16 @@ def test_restart_may_add_the_sieve(tmp_path):
     # reordering on a box whose outflow is x_hi: the sieve wall then sits second, not last)
     xcfg = _cfg(particles={"count": 12, "region": [0, 0, 0, 0.0035, 0.003, 0.004]},
                 boundary={"x_lo": "inflow", "x_hi": "outflow", "z_lo": "wall", "z_hi": "wall"})
-    old = {"wall_contact_age": np.arange(5)[None, :].repeat(12, 0) + 1}
-    new = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), old)["wall_contact_age"]
+    spring = np.arange(5.0)[None, :, None].repeat(12, 0).repeat(3, 2) + 1
+    old = {"wall_contact_age": np.arange(5)[None, :].repeat(12, 0) + 1, "wall_contact_impact": -spring,
+           "wall_contact_spring": spring}
+    widened = fb.simulate._add_sieve_walls(xcfg.replace({"particles.top_sieve": True}), old)
+    new = widened["wall_contact_age"]
     np.testing.assert_array_equal(new[0], [1, 0, 2, 3, 4, 5])  # walls (x lo, x hi = sieve, y lo, y hi, z lo, z hi)
+    np.testing.assert_array_equal(widened["wall_contact_spring"][0, :, 0], [1, 0, 2, 3, 4, 5])
+    np.testing.assert_array_equal(widened["wall_contact_impact"][0, :, 2], [-1, 0, -2, -3, -4, -5])
     with pytest.raises(fb.RunFileError, match="added on restart, not removed"):
-        fb.simulate._add_sieve_walls(xcfg, {"wall_contact_age": new})
+        fb.simulate._add_sieve_walls(xcfg, widened)
     # a second restart finds the sieve in the checkpoint (the run file's config now records it)
     fb.run(sieve.replace({"run.steps": 30}), restart=tmp_path / "r2.h5")
     again, stored = fb.io.read_checkpoint(tmp_path / "r2.h5")

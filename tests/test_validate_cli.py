@@ -88,9 +88,9 @@ def test_every_case_has_a_tiny_setting():
     assert set(TINY) == set(CASES)
 
 
-# cases whose cost is their steps rather than their compilation: run in the test process, with
+# cases whose steps cost more than their compilation saves at O0: run in the test process, with
 # XLA's optimisation, while the others run in the second process
-IN_PROCESS = ("min-fluidization",)
+IN_PROCESS = ("min-fluidization", "ten-cate")
 
 
 @pytest.fixture(scope="module")
