@@ -88,9 +88,9 @@ def test_every_case_has_a_tiny_setting():
     assert set(TINY) == set(CASES)
 
 
-# cases whose steps cost more than their compilation saves at O0: run in the test process, with
-# XLA's optimisation, while the others run in the second process
-IN_PROCESS = ("min-fluidization", "ten-cate")
+# cases whose steps cost more than their compilation saves at O0 (min-fluidization: 34.9 s at O0,
+# 26 s at O2): run in the test process, with XLA's optimisation, while the others run in the second
+IN_PROCESS = ("min-fluidization",)
 
 
 @pytest.fixture(scope="module")
