@@ -186,8 +186,8 @@ def _add_sieve_walls(cfg: Config, arrays: dict) -> dict:
             f"--restart: the checkpoint's spheres have {have} walls, the config {len(want)}: particles.top_sieve "
             "may be added on restart, not removed (spheres may rest on it)"
         )
-    walls = add_walls(WallHistory(*(hist[k] for k in WALL_HISTORY_FIELDS)), plain, want)
-    return {**arrays, **{k: np.asarray(getattr(walls, a)) for k, a in zip(WALL_HISTORY_FIELDS, ("age", "impact", "spring"))}}
+    walls = add_walls(WallHistory(**{a: hist[k] for k, a in WALL_HISTORY_FIELDS.items()}), plain, want)
+    return {**arrays, **{k: np.asarray(getattr(walls, a)) for k, a in WALL_HISTORY_FIELDS.items()}}
 
 
 def _check_restart_compatible(cfg: Config, stored: dict) -> None:

@@ -161,8 +161,8 @@ PARTICLE_STATE_NAMES = {
     "wall_contact_spring": ("wall_history", "spring"),
     "escaped": ("escaped",), "overflow": ("overflow",), "contact_count": ("contacts",), "max_overlap": ("max_overlap",),
 }
-# a sieve added on restart inserts an empty history per new wall into these (along axis 1)
-WALL_HISTORY_FIELDS = ("wall_contact_age", "wall_contact_impact", "wall_contact_spring")
+# the wall histories' stable names -> their WallHistory field (a sieve added on restart widens them)
+WALL_HISTORY_FIELDS = {n: path[1] for n, path in PARTICLE_STATE_NAMES.items() if path[0] == "wall_history"}
 
 
 def particle_fields(at) -> dict:
