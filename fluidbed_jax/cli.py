@@ -39,15 +39,27 @@ def _cmd_run(args) -> int:
     from .plotting import plot_run
     from .simulate import SimulationError, run
 
+    from . import distributed
+
+    child = args.coordinator is not None or args.distributed
     try:
         cfg = load_config(args.config)
         if args.set:
             cfg = cfg.replace(_parse_overrides(args.set))
+        if not child and cfg.run.processes > 1:  # the config is valid: start its processes
+            return distributed.launch_local(args.argv, cfg.run.processes)
+        if child:
+            distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+            n = distributed.process_count()
+            if cfg.run.processes not in (1, n):
+                raise ConfigError(f"run.processes = {cfg.run.processes}, but {n} processes were started")
         res = run(cfg, out=args.out, restart=args.restart, overwrite=args.overwrite, progress=not args.no_progress)
     except (ConfigError, RunFileError) as exc:
         return _fail(str(exc))
     except SimulationError as exc:
         return _fail(str(exc), EXIT_UNSTABLE)
+    if not distributed.is_main():
+        return 0
     path = Path(res["path"])
     png = path.with_suffix(".png")
     with open_run(path) as ds:
@@ -73,6 +85,24 @@ def _cmd_run(args) -> int:
     xmf = write_xdmf(path)
     print(f"  wrote {path}, {png} and {xmf} (ParaView: Xdmf3 or XDMF reader)")
     return 0
+
+
+def _share_path(out: Path, index: int, count: int) -> Path:
+    return out.with_name(f"{out.name}.share{index}-of-{count}")
+
+
+def _join_sweep_shares(out: Path, count: int):
+    """The whole sweep from the ``count`` processes' share files beside ``out`` (removed after)."""
+    import xarray as xr
+
+    from .sweep import merge_shares
+
+    shares = []
+    for i in range(count):
+        with xr.open_dataset(_share_path(out, i, count), engine="h5netcdf") as s:
+            shares.append(s.load())
+        _share_path(out, i, count).unlink()
+    return merge_shares(shares)
 
 
 def _set_items(items, example: str):
@@ -127,6 +157,7 @@ def _parse_sets(items) -> dict:
 
 
 def _cmd_sweep(args) -> int:
+    from . import distributed
     from .config import ConfigError, load_config
     from .io import RunFileError, check_output_dir
     from .sweep import members_of, sweep
@@ -141,16 +172,42 @@ def _cmd_sweep(args) -> int:
             raise ConfigError(f"output {str(out)!r} exists: choose another --out or pass --overwrite")
         if args.steps is not None and args.steps < 1:
             raise ConfigError(f"--steps {args.steps}: must be >= 1")
-        for m in members_of(sets):
+        members = members_of(sets)
+        for m in members:
             cfg.replace(m)  # every member valid before the output directory is made
+        if args.processes < 1 or args.processes > len(members):
+            raise ConfigError(f"--processes {args.processes}: allowed 1 ... {len(members)} (the sweep's members)")
         check_output_dir(out)  # before the members run, not after
+        if args.share is None and not args.distributed and args.processes > 1:
+            # independent local processes (the members need no collectives), each with its share
+            rc = distributed.launch_local(args.argv, args.processes, quiet=(), joined=False)
+            return rc or _finish_sweep(args, sets, out, _join_sweep_shares(out, args.processes))
+        share = (0, 1)
+        if args.share is not None:
+            share = tuple(int(x) for x in args.share.split("/"))
+        elif args.distributed:
+            distributed.initialize()
+            share = (distributed.process_index(), distributed.process_count())
 
         def bar(done, total):
             print(f"sweep {cfg.run.name}: {done}/{total} members done", file=sys.stderr)
 
-        ds = sweep(cfg, sets, steps=args.steps, every=args.every, progress=None if args.json else bar)
+        ds = sweep(cfg, sets, steps=args.steps, every=args.every, progress=None if args.json else bar, share=share)
     except (ConfigError, RunFileError) as exc:
         return _fail(str(exc))
+    if share[1] > 1:  # one of several: its members to a file beside the output, joined by process 0
+        ds.to_netcdf(_share_path(out, *share), engine="h5netcdf")
+        if args.share is not None:
+            return 0
+        distributed.barrier("fluidbed-sweep-shares")
+        if share[0] != 0:
+            return 0
+        ds = _join_sweep_shares(out, share[1])
+    return _finish_sweep(args, sets, out, ds)
+
+
+def _finish_sweep(args, sets, out: Path, ds) -> int:
+    """Write the sweep's output and print its summary."""
     tmp = out.with_name(out.name + ".partial")
     ds.to_netcdf(tmp, engine="h5netcdf")
     tmp.replace(out)
@@ -439,6 +496,13 @@ def build_parser():
     r.add_argument("--restart", default=None, help="continue from this run file's checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--distributed", action="store_true",
+                   help="one of several processes started by a cluster launcher (srun, mpirun): join them with "
+                        "jax.distributed, which reads the launcher's environment")
+    # one of the local processes fluidbed run starts for run.processes > 1 (fluidbed_jax.distributed.launch_local)
+    r.add_argument("--coordinator", default=None, help=argparse.SUPPRESS)
+    r.add_argument("--process-id", type=int, default=None, help=argparse.SUPPRESS)
+    r.add_argument("--num-processes", type=int, default=None, help=argparse.SUPPRESS)
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. cfd_dem.closure=ergun_wen_yu or domain.cells=[6,2,17] "
                         "(repeatable; give the same on --restart)")
@@ -479,6 +543,10 @@ def build_parser():
     w.add_argument("--out", default=None, help="output .h5 (default runs/<name>_sweep.h5)")
     w.add_argument("--overwrite", action="store_true")
     w.add_argument("--json", action="store_true")
+    w.add_argument("--processes", type=int, default=1, help="split the members over N local processes (jax.distributed)")
+    w.add_argument("--distributed", action="store_true",
+                   help="one of several processes started by a cluster launcher: the members are split over them")
+    w.add_argument("--share", default=None, help=argparse.SUPPRESS)  # I/N: one of the local processes of --processes N
     x = sub.add_parser("xdmf", help="(re)write RUN.xmf and RUN_mesh.h5 for ParaView, e.g. after a run was stopped")
     x.add_argument("run", help="run file (.h5)")
     v = sub.add_parser("validate", help="run a named validation case")
@@ -498,10 +566,35 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv=None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    args.argv = argv
     import warnings
 
     warnings.showwarning = _show_warning
+    if getattr(args, "coordinator", None) is not None or getattr(args, "distributed", False):
+        return _joined(args)
+    return _command(args)
+
+
+def _joined(args) -> int:
+    """A command in one of several joined processes: a failure ends this process at once (a normal
+    exit would wait for the others at JAX's shutdown barrier while they wait for it in a collective)."""
+    import traceback
+
+    from .distributed import exit_now
+
+    try:
+        rc = _command(args)
+    except BaseException:
+        traceback.print_exc()
+        exit_now(1)
+    if rc:
+        exit_now(rc)
+    return rc
+
+
+def _command(args) -> int:
     if args.command == "run":
         return _cmd_run(args)
     if args.command == "analyze":

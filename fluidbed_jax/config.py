@@ -36,14 +36,16 @@ class RunSection:
     precision: Literal["float32", "float64"] = "float32"
     output: str = ""
     model: Literal["dns", "cfd-dem"] = "dns"
-    devices: int = 1
+    devices: int = 1  # per process
     shard_axis: Literal["x", "y"] = "x"
+    processes: int = 1  # local processes fluidbed run starts (fluidbed_jax.distributed)
 
     def check(self) -> None:
         for key in ("steps", "dt", "chunk"):
             _positive(f"run.{key}", getattr(self, key))
-        if self.devices < 1:
-            raise ConfigError(f"run.devices = {self.devices}: must be >= 1")
+        for key in ("devices", "processes"):
+            if not isinstance(getattr(self, key), int) or getattr(self, key) < 1:
+                raise ConfigError(f"run.{key} = {getattr(self, key)!r}: must be an integer >= 1")
         if self.snapshot_every < 0:
             raise ConfigError(f"run.snapshot_every = {self.snapshot_every}: must be >= 0 (0 = no field snapshots)")
         if self.output and not self.output.endswith((".h5", ".nc")):
@@ -604,14 +606,16 @@ def _check(cfg: Config) -> None:
 
 def _check_devices(cfg: Config) -> None:
     r, d = cfg.run, cfg.domain
-    if r.devices > 1:
+    total = r.devices * r.processes
+    if total > 1:
+        what = f"run.devices = {r.devices}" + (f" on run.processes = {r.processes}" if r.processes > 1 else "")
         if cfg.is_cfd_dem or not cfg.fluid.enabled:
-            raise ConfigError(f"run.devices = {r.devices}: only a resolved run with gas (run.model = 'dns', fluid.enabled) "
+            raise ConfigError(f"{what}: only a resolved run with gas (run.model = 'dns', fluid.enabled) "
                               f"splits over devices; the unresolved gas grid and a granular run are too small to split")
         a = "xy".index(r.shard_axis)
-        if d.cells[a] < 2 * r.devices:
-            raise ConfigError(f"run.devices = {r.devices}: domain.cells[{a}] = {d.cells[a]} along run.shard_axis = "
-                              f"{r.shard_axis!r}; each device needs at least 2 cells (allowed: devices <= {d.cells[a] // 2})")
+        if d.cells[a] < 2 * total:
+            raise ConfigError(f"{what}: domain.cells[{a}] = {d.cells[a]} along run.shard_axis = {r.shard_axis!r}; "
+                              f"each device needs at least 2 cells (allowed: {d.cells[a] // 2} devices in all)")
 
 
 def _check_gas(cfg: Config) -> None:

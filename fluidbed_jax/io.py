@@ -282,6 +282,10 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
             arrays = {k: np.asarray(v[...]) for k, v in g.variables.items()}
             config = json.loads(f.attrs["config"])
             attrs = {k: g.attrs[k] for k in g.attrs}
+        if "parts" in attrs:  # written by several processes: the split fields are in the part files
+            from .parts import read_part_checkpoint
+
+            arrays.update(read_part_checkpoint(path, json.loads(attrs["parts"])))
     except (OSError, KeyError) as exc:
         raise RunFileError(f"restart file {str(path)!r}: not a fluidbed run file ({exc})") from None
     raw = attrs.pop("checkpoint_format", 0)
@@ -308,7 +312,9 @@ def drop_records_after(path: Path, step: int) -> int:
     killed between them leaves records of a chunk whose checkpoint was never written. A restart
     continues from the checkpoint and would record that chunk again: its stale records go first.
     """
-    dropped = 0
+    from .parts import drop_snapshots_after, is_parts_file
+
+    dropped, split, remap = 0, is_parts_file(path), None
     with _open_append(path) as f:
         for dim, steps in ((DIAG_DIM, "diag_step"), (SNAPSHOT_DIM, "step")):
             if steps not in f.variables:
@@ -318,8 +324,13 @@ def drop_records_after(path: Path, step: int) -> int:
             while keep > 0 and s[keep - 1] > step:  # the trailing records past the checkpoint
                 keep -= 1
             if keep < len(s):
-                f.resize_dimension(dim, keep)
+                if dim == SNAPSHOT_DIM and split:
+                    remap = keep  # virtual fields cannot be resized: remapped below
+                else:
+                    f.resize_dimension(dim, keep)
                 dropped += len(s) - keep
+    if remap is not None:
+        drop_snapshots_after(path, remap)
     return dropped
 
 
@@ -337,16 +348,25 @@ def update_config(path: Path, config: dict) -> None:
 
 
 def copy_run_file(src: Path, dst: Path) -> None:
+    """Copy a run file (and its part files, renamed after ``dst``: a restart remaps them)."""
+    from .parts import part_files
+
     if Path(dst).exists():
         raise RunFileError(f"output {str(dst)!r} exists: choose another --out")
     shutil.copyfile(src, dst)
+    src, dst = Path(src), Path(dst)
+    for part in part_files(src):
+        shutil.copyfile(part, dst.with_name(dst.stem + part.name[len(src.stem):]))
 
 
-def open_run(path, wait_s: float = 60.0) -> xr.Dataset:
+def open_run(path, wait_s: float = 60.0, chunks=None) -> xr.Dataset:
     """Reopen a (finished, interrupted or running) run as an ``xarray.Dataset`` (lazy).
 
     A run in progress locks its file while it writes a chunk; the open waits up to ``wait_s``
-    seconds for that write to end."""
+    seconds for that write to end. ``chunks`` (e.g. ``{"time": 1}``, or ``"auto"``): the variables
+    as dask arrays of those chunks, for computations over files larger than memory
+    (``ds.u.mean("time").compute()`` reads one chunk at a time); ``None``: xarray's lazy arrays,
+    read whole when first used."""
     path = Path(path)
     if not path.is_file():
         raise RunFileError(f"run file {str(path)!r}: not found")
@@ -354,7 +374,7 @@ def open_run(path, wait_s: float = 60.0) -> xr.Dataset:
     deadline = time.monotonic() + wait_s
     while True:
         try:
-            ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort")
+            ds = xr.open_dataset(path, engine="h5netcdf", phony_dims="sort", chunks=chunks)
             break
         except (OSError, ValueError) as exc:
             if isinstance(exc, OSError) and _locked(exc) and time.monotonic() < deadline:

@@ -50,7 +50,8 @@ class DeviceError(ValueError):
 
 
 def device_mesh(devices: int) -> Mesh:
-    """A one-axis mesh over the first ``devices`` devices of the default backend."""
+    """A one-axis mesh over the first ``devices`` devices of the default backend (of every process,
+    in process order, when several run together)."""
     avail = jax.devices()
     if devices > len(avail):
         plat = avail[0].platform
@@ -88,8 +89,23 @@ def _pin(mesh: Mesh, axis: int):
 
 def place(state, devices: int, axis: int):
     """``state`` moved into the layout a sharded step returns, so that the first chunk of a run is
-    compiled for the same input layout as every later one (a jit specialises on its inputs' layout)."""
-    return jax.jit(_pin(device_mesh(devices), axis))(state)
+    compiled for the same input layout as every later one (a jit specialises on its inputs' layout).
+
+    Over several processes (:mod:`fluidbed_jax.distributed`) each process holds the same host state
+    and keeps its own slabs of it. A field axis that the devices do not divide (a staggered
+    component's faces) is held whole, as the sharded step returns it (XLA pads it inside the step)."""
+    mesh = device_mesh(devices)
+    if jax.process_count() == 1:
+        return jax.jit(_pin(mesh, axis))(state)
+    rep = NamedSharding(mesh, P())
+
+    def put(x, s):
+        x = np.asarray(x)
+        if x.ndim <= axis or len(s.spec) <= axis or x.shape[axis] % devices:
+            s = rep
+        return jax.make_array_from_callback(x.shape, s, lambda idx: x[idx])
+
+    return jax.tree.map(put, state, state_shardings(state, mesh, axis))
 
 
 def sharded_step(step: Callable, devices: int, axis: int) -> Callable:

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import guards, io
+from . import distributed, guards, io, parts
 from .config import CFL_CEILING, STORED_ABSENT, Config, ConfigAdvisory, advisories, load_config
 from .driver import final
 from .models import key_path_names, state_from_checkpoint
@@ -142,7 +142,7 @@ def stable_checkpoint(model, arrays: dict, fmt: int) -> dict:
 # checkpoint's time: _clock_origin), and a particle sieve below the outflow (it adds walls for the
 # spheres with empty contact histories, _add_sieve_walls) or its height (spheres above it are refused),
 # and the IB transfers' implementation (the same values to round-off)
-_RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("run", "devices"), ("run", "shard_axis"),
+_RESTART_FREE_KEYS = {("run", "steps"), ("run", "output"), ("run", "name"), ("run", "devices"), ("run", "shard_axis"), ("run", "processes"),
                       ("run", "dt"), ("particles", "top_sieve"), ("particles", "sieve_gap"), ("ib", "transfer")}
 
 
@@ -248,6 +248,7 @@ class RunStart:
     params: object
     path: Path
     time_origin: float
+    segment: int | None = None  # the run file's part-file segment (several processes: fluidbed_jax.parts)
 
 
 def start_run(config, restart=None, *, out=None, overwrite: bool = False, params=None) -> RunStart:
@@ -259,13 +260,15 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
     cfg = load_config(config)
     if out is not None and Path(out).suffix not in (".h5", ".nc"):
         raise io.RunFileError(f"output {str(out)!r}: must end with .h5 or .nc")
+    main = distributed.is_main()  # process 0 writes the run file (several processes: fluidbed_jax.distributed)
     if restart is not None:
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)
         scene, state = _restart_state(cfg, arrays, attrs)
         origin, old_dt = _clock_origin(cfg, stored, attrs, state)
         path = Path(out) if out is not None else Path(restart)
-        if path.resolve() != Path(restart).resolve():
+        distributed.barrier("fluidbed-restart-read")  # every process has read the checkpoint
+        if main and path.resolve() != Path(restart).resolve():
             io.copy_run_file(restart, path)
     else:
         origin, old_dt = 0.0, None
@@ -274,13 +277,15 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
         if path.exists() and not overwrite:
             raise io.RunFileError(f"output {str(path)!r} exists: choose another --out, pass --overwrite, or --restart from it")
         io.check_output_dir(path)  # before the initial state, which may settle a packing and cache it beside the output
-        state = initial_state(cfg, scene)
+        state = _initial_state_once(cfg, scene)
     if params is None:
         params = params_from_config(cfg, scene)
     if origin != 0.0:
         params = with_time_origin(params, origin, scene)
-    if restart is None:
+    if restart is None and main:
         if overwrite and path.exists():
+            for part in parts.part_files(path):
+                part.unlink()
             path.unlink()
         io.create_run_file(path, scene.grid, cfg.to_dict(), np.dtype(scene.precision), diagnostic_names(scene),
                            fluid=scene.fluid, n_particles=cfg.particles.count)
@@ -298,10 +303,35 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
             "as if the step had not changed (first order for that one step), and the contact duration "
             "(collisions.contact_substeps * dt / substeps) and stiffness follow the new step, for contacts in progress too",
             RuntimeWarning, stacklevel=3)
-    if restart is not None:
+    if restart is not None and main:
         io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
         io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)
-    return RunStart(cfg, scene, state, params, path, origin)
+    return RunStart(cfg, scene, state, params, path, origin, _segment(scene, path))
+
+
+def _initial_state_once(cfg: Config, scene: Scene):
+    """The initial state; over several processes process 0 builds it first (a packing it settles
+    is cached beside the output), and the others then read the cache instead of settling it too."""
+    if not distributed.is_main():
+        distributed.barrier("fluidbed-initial-state")
+    state = initial_state(cfg, scene)
+    if distributed.is_main():
+        distributed.barrier("fluidbed-initial-state")
+    return state
+
+
+def _segment(scene: Scene, path: Path) -> int | None:
+    """The part-file segment this run writes (:mod:`fluidbed_jax.parts`): one per (re)start of a run
+    over several processes, or of a run file once written by several; ``None``: one process writes
+    the run file alone."""
+    procs = distributed.process_count()
+    distributed.barrier("fluidbed-run-file")  # process 0 has created or updated the run file
+    if not scene.fluid or (procs == 1 and not parts.is_parts_file(path)):
+        return None
+    if distributed.is_main():
+        parts.begin_segment(path, procs, scene.shard_axis)
+    distributed.barrier("fluidbed-segment")
+    return parts.segment_count(path) - 1
 
 
 def run(
@@ -327,7 +357,7 @@ def run(
     """
     st = start_run(config, restart, out=out, overwrite=overwrite, params=params)
     cfg, scene, state, params, total = st.cfg, st.scene, st.state, st.params, st.cfg.run.steps
-    recorder = Recorder(st.path, cfg.run.snapshot_every, cfg.run.dt, st.time_origin)
+    recorder = Recorder(st.path, cfg.run.snapshot_every, cfg.run.dt, st.time_origin, segment=st.segment)
     start_step = int(clock(state)[1])
     diags = _diagnostics_of(scene, state, params)
     if restart is None:

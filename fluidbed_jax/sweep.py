@@ -36,16 +36,25 @@ def members_of(sets: dict) -> list[dict]:
     return [dict(zip(keys, combo)) for combo in itertools.product(*(sets[k] for k in keys))]
 
 
-def sweep(cfg: Config, sets: dict, steps: int | None = None, every: int | None = None, progress=None) -> xr.Dataset:
+def sweep(cfg: Config, sets: dict, steps: int | None = None, every: int | None = None, progress=None,
+          share: tuple[int, int] = (0, 1)) -> xr.Dataset:
     """Run every member of the product ``sets`` for ``steps`` steps; diagnostics every ``every`` steps.
 
     Each member's config is validated before anything runs (a bad value is refused by name).
-    ``progress(done, total)`` is called after each group.
+    ``progress(done, total)`` is called after each group. ``share = (i, n)``: run only the members
+    ``i, i + n, i + 2 n, ...`` (process ``i`` of ``n``; :func:`merge_shares` joins the ``n`` results
+    into the whole sweep's).
     """
-    members = members_of(sets)
+    everyone = members_of(sets)
+    index, count = share
+    mine = list(range(index, len(everyone), count))
+    members = [everyone[i] for i in mine]
     if cfg.run.devices > 1 or "run.devices" in sets:
         raise ConfigError("run.devices: a sweep runs its members on one device (set run.devices = 1)")
-    for m in members:
+    if cfg.run.processes > 1 or "run.processes" in sets:
+        raise ConfigError("run.processes: a sweep splits its members over processes with fluidbed sweep --processes N, "
+                          "not a run over several (set run.processes = 1)")
+    for m in everyone:
         cfg.replace(m)  # validates: fails before any compilation
     dynamic = [k for k in sets if k in PARAMETERS or k in START_KEYS]
     static = [k for k in sets if k not in dynamic]
@@ -70,7 +79,21 @@ def sweep(cfg: Config, sets: dict, steps: int | None = None, every: int | None =
     order = np.argsort([i for idx, _ in parts for i in idx])
     ds = xr.concat([p.drop_vars(dynamic, errors="ignore") for _, p in parts], dim="member").isel(member=order)
     ds = ds.assign_coords({k: ("member", np.asarray([m[k] for m in members])) for k in sets})
+    if count > 1:
+        ds = ds.assign_coords(member_index=("member", np.asarray(mine)))
     ds.attrs = {"config": json.dumps(cfg.to_dict()), "sweep": json.dumps({k: list(v) for k, v in sets.items()}),
                 "wall_s": float(sum(p.attrs["wall_s"] for _, p in parts)),
                 "compile_s": float(sum(p.attrs["compile_s"] for _, p in parts)), "compiled_groups": len(parts)}
+    return ds
+
+
+def merge_shares(shares: list[xr.Dataset]) -> xr.Dataset:
+    """The whole sweep from the results of :func:`sweep` with ``share = (i, n)`` for every ``i``:
+    members in the product's order; ``wall_s``, ``compile_s`` and ``compiled_groups`` summed over
+    the processes (each compiles its own groups)."""
+    ds = xr.concat(shares, dim="member")
+    ds = ds.isel(member=np.argsort(ds["member_index"].values)).drop_vars("member_index")
+    ds.attrs = dict(shares[0].attrs)
+    for k, kind in (("wall_s", float), ("compile_s", float), ("compiled_groups", int)):
+        ds.attrs[k] = kind(sum(kind(p.attrs[k]) for p in shares))
     return ds

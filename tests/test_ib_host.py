@@ -186,6 +186,14 @@ def test_loops_are_compiled_once_into_the_cache_directory():
         fresh.compile(sig)
     assert sum(fresh.stats.cache_hits.values()) == len(interp.signatures) >= 1
     assert not fresh.stats.cache_misses
+    # and the next process builds that same module (its name is the source's, not the process's)
+    import subprocess
+    import sys
+
+    other = subprocess.run([sys.executable, "-c", "from fluidbed_jax.ib import host; "
+                            "print(host._kernels('roma3')[0].py_func.__code__.co_filename)"],
+                           capture_output=True, text=True, check=True, env=dict(os.environ, JAX_PLATFORMS="cpu"))
+    assert other.stdout.strip() == interp.py_func.__code__.co_filename
 
 
 def test_cache_keeps_the_most_recently_written_loop_modules(tmp_path):

@@ -195,12 +195,14 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "40 steps" in out and (tmp_path / "c.png").exists()
     assert main(["run", str(cfgfile), "--out", str(tmp_path / "c.h5"), "--no-progress"]) == 2
-    # --overwrite replaces it: a new file with the whole run
+    # --overwrite replaces it: a new file with the whole run, once (not the old records and the new)
+    with fb.open_run(tmp_path / "c.h5") as ds:
+        first = (ds["diag_step"].values.tolist(), ds["step"].values.tolist())
     before = (tmp_path / "c.h5").stat().st_mtime_ns
     assert main(["run", str(cfgfile), "--out", str(tmp_path / "c.h5"), "--no-progress", "--overwrite"]) == 0
     assert (tmp_path / "c.h5").stat().st_mtime_ns > before
     with fb.open_run(tmp_path / "c.h5") as ds:
-        assert int(ds["diag_step"][-1]) == 40
+        assert (ds["diag_step"].values.tolist(), ds["step"].values.tolist()) == first and first[0][-1] == 40
     # --set overrides a key of the config for this run (one value per key)
     assert main(["run", str(cfgfile), "--set", "run.steps=20", "--set", "domain.cells=[8, 6, 16]", "--out",
                  str(tmp_path / "s.h5"), "--no-progress"]) == 0

@@ -35,15 +35,16 @@ def resolved_scene_kw(cfg, grid: Grid) -> dict:
     poisson = cfg.numerics.poisson
     if poisson == "auto":
         poisson = default_poisson_method(grid)
-    if cfg.run.devices > 1:
+    devices = cfg.run.devices * jax.process_count()  # the mesh spans every process's devices
+    if devices > 1:
         try:
-            device_mesh(cfg.run.devices)
+            device_mesh(devices)
         except DeviceError as e:
             raise ConfigError(str(e)) from None
     return dict(grid=grid, precision=cfg.run.precision, viscous=cfg.numerics.viscous, poisson=poisson,
                 mean_flow_axes=tuple(a for a in range(3) if cfg.fluid.hold_mean_velocity and grid.periodic(a)),
                 hold_particle_mean=cfg.particles.hold_mean_velocity, fluid=cfg.fluid.enabled,
-                devices=cfg.run.devices, shard_axis=SHARD_AXES[cfg.run.shard_axis])
+                devices=devices, shard_axis=SHARD_AXES[cfg.run.shard_axis])
 
 
 def fluid_kw(scene) -> dict:

@@ -1,0 +1,135 @@
+"""A scaling model, on paper, of the paper's bed x 50 (1e5 resolved spheres, d/10) on 8-64 GPUs.
+
+``measure`` compiles (does not run) the step of the paper's bed at d/10 (``configs/paper_bed.toml``
+with the converged default: carried scheme, one pass) on the CPU and records what the model needs:
+
+* XLA's cost analysis of the one-device step (bytes accessed, flops), with the 2000 spheres and
+  with none (gas only, same grid): the spheres' share is the difference;
+* the marker count per sphere;
+* the collectives of the step split over 2 and 4 devices (``benchmarks/sharding.py``'s count):
+  their number and the bytes a device receives, split into the replicated spheres' marker
+  reductions (all-reduces) and the rest (halos, transposes, re-blocking).
+
+``model`` turns them into strong- and weak-scaling tables under the assumptions it prints
+(HBM and link bandwidths, latencies, efficiency), for slabs along the bed's widened axis:
+
+    python benchmarks/scaling_model.py measure --json benchmarks/results/scaling_model.json
+    python benchmarks/scaling_model.py model --json benchmarks/results/scaling_model.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# --- assumptions (published figures; the model's inputs besides the measured counts) ---------
+HBM_BYTES_PER_S = 3.35e12  # H100 SXM, HBM3
+EFFICIENCY = 0.5  # fraction of the HBM bandwidth a memory-bound XLA step reaches
+NVLINK_BYTES_PER_S = 450e9  # NVLink 4, per GPU and direction (8 GPUs of one node)
+IB_BYTES_PER_S = 50e9  # InfiniBand NDR 400 Gb/s, one port per GPU (between nodes)
+NVLINK_LATENCY_S = 10e-6  # one collective inside a node (NCCL, small messages)
+IB_LATENCY_S = 25e-6  # one collective across nodes
+GPUS_PER_NODE = 8
+SCALE = 50  # the paper's bed x 50: 1e5 spheres, the box 50 times as wide along the split axis x
+
+
+def measure(out: Path) -> None:
+    os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
+    import jax
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from sharding import collectives
+
+    from fluidbed_jax.config import load_config
+    from fluidbed_jax.ib.markers import auto_marker_count
+    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+
+    cfg = load_config(ROOT / "configs" / "paper_bed.toml").replace({
+        "particles.init": "lattice", "particles.positions_file": "", "particles.region": [0.0] * 6,
+        "particles.lattice_spacing": 1.02, "ib.iterations": 1, "ib.scheme": "carried"})
+    rec = {"config": "configs/paper_bed.toml", "cells": list(cfg.domain.cells), "spheres": cfg.particles.count,
+           "precision": cfg.run.precision, "markers_per_sphere": int(cfg.ib.markers or auto_marker_count(
+               cfg.particles.diameter / 2, cfg.domain.size[0] / cfg.domain.cells[0], cfg.ib.retraction))}
+
+    def compiled(c):
+        scene = scene_from_config(c)
+        return jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
+
+    for name, c in (("bed", cfg), ("gas", cfg.replace({"particles.count": 0}))):
+        cost = compiled(c).cost_analysis()
+        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        rec[name] = {"bytes_accessed": float(cost.get("bytes accessed", float("nan"))), "flops": float(cost.get("flops", float("nan")))}
+        print(name, rec[name], flush=True)
+    rec["split"] = []
+    for P in (2, 4):
+        col = collectives(compiled(cfg.replace({"run.devices": P})).as_text(), P)
+        rec["split"].append({"devices": P, "collectives": col})
+        print(P, {k: v for k, v in col.items() if isinstance(v, dict) and v["count"]}, flush=True)
+    out.write_text(json.dumps(rec, indent=1))
+
+
+def model(path: Path) -> str:
+    rec = json.loads(path.read_text())
+    n_sph = rec["spheres"] * SCALE
+    markers = rec["markers_per_sphere"] * n_sph
+    b_gas = rec["gas"]["bytes_accessed"] * SCALE  # the gas step over the x 50 grid
+    b_sph = (rec["bed"]["bytes_accessed"] - rec["gas"]["bytes_accessed"]) / rec["spheres"] * n_sph  # every device: all spheres
+    split = {r["devices"]: r["collectives"] for r in rec["split"]}
+    # the marker reductions: all-reduces of values per marker, replicated spheres (raw bytes, P-independent)
+    ar = split[2]["all-reduce"]
+    ar_raw = ar["bytes"] / (2 * (2 - 1) / 2) * SCALE  # received = 2 (P-1)/P x raw at P = 2
+    # the rest: halos of slabs whose cross-section is the paper bed's (the box widened along x) and
+    # the transposes and re-blocking, which carry a device's share of the fields (x 50 / P)
+    rest4 = {k: v for k, v in split[4].items() if isinstance(v, dict) and k != "all-reduce"}
+    halo = rest4["collective-permute"]["bytes"]  # two neighbours: independent of P beyond 4
+    share_bytes_4 = sum(v["bytes"] for k, v in rest4.items() if k != "collective-permute")  # at P = 4 of the paper bed
+    count4 = sum(v["count"] for v in split[4].values() if isinstance(v, dict))
+    bw = EFFICIENCY * HBM_BYTES_PER_S
+    t_gas1, t_sph = b_gas / bw, b_sph / bw
+    rows = ["| GPUs | gas compute | spheres (replicated) | marker all-reduces | other collectives | step | speed-up over 8 |",
+            "|---|---|---|---|---|---|---|"]
+    ref = None
+    for P in (8, 16, 32, 64):
+        link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
+        t_ar = 2 * (P - 1) / P * ar_raw / link + ar["count"] * lat
+        share = share_bytes_4 * 4 * SCALE / P  # the fields' share a device sends through transposes
+        t_rest = (halo + share) / link + (count4 - ar["count"]) * lat
+        t = t_gas1 / P + t_sph + t_ar + t_rest
+        ref = ref or t * P / 8
+        rows.append(f"| {P} | {1e3 * t_gas1 / P:.1f} ms | {1e3 * t_sph:.1f} ms | {1e3 * t_ar:.1f} ms | {1e3 * t_rest:.1f} ms | "
+                    f"{1e3 * t:.1f} ms | {ref * 8 / t / (P / 8) * (P / 8):.2f} |")
+    weak = ["| GPUs | spheres | step | efficiency against 8 |", "|---|---|---|---|"]
+    base = None
+    for P in (8, 16, 32, 64):  # each GPU the bed x 50 / 64 of cells and spheres: the replicated part grows with P
+        link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
+        f = P / 64
+        t = (t_gas1 / 64 + t_sph * f + (2 * (P - 1) / P * ar_raw * f / link + ar["count"] * lat)
+             + (halo + share_bytes_4 * 4 * SCALE / 64) / link + (count4 - ar["count"]) * lat)
+        base = base or t
+        weak.append(f"| {P} | {int(n_sph * f):,} | {1e3 * t:.1f} ms | {base / t:.2f} |")
+    head = (f"paper bed x {SCALE}: {n_sph:,} spheres, {rec['markers_per_sphere']} markers each ({markers:.2e}), "
+            f"{SCALE * rec['cells'][0]} x {rec['cells'][1]} x {rec['cells'][2]} cells; measured per step on one device: "
+            f"gas {rec['gas']['bytes_accessed'] / 1e9:.2f} GB accessed, bed {rec['bed']['bytes_accessed'] / 1e9:.2f} GB "
+            f"(paper bed), marker all-reduces {ar['count']} of {ar_raw / SCALE / 1e6:.1f} MB raw")
+    return "\n".join([head, "", *rows, "", *weak])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("cmd", choices=("measure", "model"))
+    ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "scaling_model.json")
+    args = ap.parse_args(argv)
+    if args.cmd == "measure":
+        measure(args.json)
+    else:
+        print(model(args.json))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
