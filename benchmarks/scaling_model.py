@@ -38,7 +38,7 @@ GPUS_PER_NODE = 8
 SCALE = 50  # the paper's bed x 50: 1e5 spheres, the box 50 times as wide along the split axis x
 
 
-def measure(out: Path) -> None:
+def measure(out: Path, parts=("cost", "split")) -> None:
     os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
     import jax
 
@@ -60,11 +60,23 @@ def measure(out: Path) -> None:
         scene = scene_from_config(c)
         return jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
 
-    for name, c in (("bed", cfg), ("gas", cfg.replace({"particles.count": 0}))):
+    if out.exists():  # the parts measured before are kept
+        rec = {**json.loads(out.read_text()), **rec}
+    # the spheres' bytes from two sphere counts: the slope is per sphere, the rest (spreading into
+    # whole force fields, the window sums' fields) scales with the cells
+    variants = (("bed", cfg), ("gas", cfg.replace({"particles.count": 0})),
+                ("bed_half", cfg.replace({"particles.count": cfg.particles.count // 2})))
+    for name, c in variants if "cost" in parts else ():
+        if name in rec:
+            continue
         cost = compiled(c).cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-        rec[name] = {"bytes_accessed": float(cost.get("bytes accessed", float("nan"))), "flops": float(cost.get("flops", float("nan")))}
+        rec[name] = {"bytes_accessed": float(cost.get("bytes accessed", float("nan"))), "flops": float(cost.get("flops", float("nan"))),
+                     "spheres": c.particles.count}
         print(name, rec[name], flush=True)
+        out.write_text(json.dumps(rec, indent=1))
+    if "split" not in parts:
+        return
     rec["split"] = []
     for P in (2, 4):
         col = collectives(compiled(cfg.replace({"run.devices": P})).as_text(), P)
@@ -77,12 +89,20 @@ def model(path: Path) -> str:
     rec = json.loads(path.read_text())
     n_sph = rec["spheres"] * SCALE
     markers = rec["markers_per_sphere"] * n_sph
-    b_gas = rec["gas"]["bytes_accessed"] * SCALE  # the gas step over the x 50 grid
-    b_sph = (rec["bed"]["bytes_accessed"] - rec["gas"]["bytes_accessed"]) / rec["spheres"] * n_sph  # every device: all spheres
+    full, half = rec["bed"], rec["bed_half"]
+    n_full = full.get("spheres", rec["spheres"])
+    per_sphere = (full["bytes_accessed"] - half["bytes_accessed"]) / (n_full - half["spheres"])
+    field_ib = full["bytes_accessed"] - rec["gas"]["bytes_accessed"] - per_sphere * n_full  # IB work on whole fields
+    b_gas = (rec["gas"]["bytes_accessed"] + field_ib) * SCALE  # split with the cells over the x 50 grid
+    b_sph = per_sphere * n_sph  # every device: all spheres (replicated)
     split = {r["devices"]: r["collectives"] for r in rec["split"]}
-    # the marker reductions: all-reduces of values per marker, replicated spheres (raw bytes, P-independent)
-    ar = split[2]["all-reduce"]
-    ar_raw = ar["bytes"] / (2 * (2 - 1) / 2) * SCALE  # received = 2 (P-1)/P x raw at P = 2
+    # all-reduces of the replicated spheres' marker values (smaller than a field; x 50 with the spheres)
+    # and of whole fields (XLA's partitioning of a sum over the split axis; x 50 with the cells, not / P)
+    field = 4 * rec["cells"][0] * rec["cells"][1] * rec["cells"][2]
+    sizes = split[2]["all-reduce"]["sizes"]
+    ar = {"count": len(sizes)}
+    ar_raw = sum(b for b in sizes if b < field / 2) * SCALE
+    ar_field = sum(b for b in sizes if b >= field / 2) * SCALE
     # the rest: halos of slabs whose cross-section is the paper bed's (the box widened along x) and
     # the transposes and re-blocking, which carry a device's share of the fields (x 50 / P)
     rest4 = {k: v for k, v in split[4].items() if isinstance(v, dict) and k != "all-reduce"}
@@ -91,31 +111,32 @@ def model(path: Path) -> str:
     count4 = sum(v["count"] for v in split[4].values() if isinstance(v, dict))
     bw = EFFICIENCY * HBM_BYTES_PER_S
     t_gas1, t_sph = b_gas / bw, b_sph / bw
-    rows = ["| GPUs | gas compute | spheres (replicated) | marker all-reduces | other collectives | step | speed-up over 8 |",
+    rows = ["| GPUs | gas compute | spheres (replicated) | all-reduces (markers, whole fields) | other collectives | step | speed-up over 8 (efficiency) |",
             "|---|---|---|---|---|---|---|"]
     ref = None
     for P in (8, 16, 32, 64):
         link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
-        t_ar = 2 * (P - 1) / P * ar_raw / link + ar["count"] * lat
+        t_ar = 2 * (P - 1) / P * (ar_raw + ar_field) / link + ar["count"] * lat
         share = share_bytes_4 * 4 * SCALE / P  # the fields' share a device sends through transposes
         t_rest = (halo + share) / link + (count4 - ar["count"]) * lat
         t = t_gas1 / P + t_sph + t_ar + t_rest
-        ref = ref or t * P / 8
+        ref = ref or t
         rows.append(f"| {P} | {1e3 * t_gas1 / P:.1f} ms | {1e3 * t_sph:.1f} ms | {1e3 * t_ar:.1f} ms | {1e3 * t_rest:.1f} ms | "
-                    f"{1e3 * t:.1f} ms | {ref * 8 / t / (P / 8) * (P / 8):.2f} |")
+                    f"{1e3 * t:.1f} ms | {ref / t:.2f} ({ref / t / (P / 8):.2f}) |")
     weak = ["| GPUs | spheres | step | efficiency against 8 |", "|---|---|---|---|"]
     base = None
     for P in (8, 16, 32, 64):  # each GPU the bed x 50 / 64 of cells and spheres: the replicated part grows with P
         link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
         f = P / 64
-        t = (t_gas1 / 64 + t_sph * f + (2 * (P - 1) / P * ar_raw * f / link + ar["count"] * lat)
+        t = (t_gas1 / 64 + t_sph * f + (2 * (P - 1) / P * (ar_raw + ar_field) * f / link + ar["count"] * lat)
              + (halo + share_bytes_4 * 4 * SCALE / 64) / link + (count4 - ar["count"]) * lat)
         base = base or t
         weak.append(f"| {P} | {int(n_sph * f):,} | {1e3 * t:.1f} ms | {base / t:.2f} |")
     head = (f"paper bed x {SCALE}: {n_sph:,} spheres, {rec['markers_per_sphere']} markers each ({markers:.2e}), "
             f"{SCALE * rec['cells'][0]} x {rec['cells'][1]} x {rec['cells'][2]} cells; measured per step on one device: "
-            f"gas {rec['gas']['bytes_accessed'] / 1e9:.2f} GB accessed, bed {rec['bed']['bytes_accessed'] / 1e9:.2f} GB "
-            f"(paper bed), marker all-reduces {ar['count']} of {ar_raw / SCALE / 1e6:.1f} MB raw")
+            f"gas {rec['gas']['bytes_accessed'] / 1e9:.2f} GB accessed, bed {full['bytes_accessed'] / 1e9:.2f} GB "
+            f"(paper bed; {per_sphere / 1e6:.3f} MB per sphere, {field_ib / 1e9:.2f} GB of IB work on whole fields), "
+            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of marker values and {ar_field / SCALE / 1e6:.1f} MB of whole fields")
     return "\n".join([head, "", *rows, "", *weak])
 
 
@@ -123,9 +144,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cmd", choices=("measure", "model"))
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "scaling_model.json")
+    ap.add_argument("--parts", nargs="+", default=["cost", "split"], choices=("cost", "split"))
     args = ap.parse_args(argv)
     if args.cmd == "measure":
-        measure(args.json)
+        measure(args.json, tuple(args.parts))
     else:
         print(model(args.json))
     return 0

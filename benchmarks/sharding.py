@@ -54,7 +54,8 @@ def _bytes(shape_text: str) -> int:
 
 
 def collectives(hlo: str, P: int) -> dict:
-    """Per collective kind: count and bytes received per device per step (loops times trip count)."""
+    """Per collective kind: count, bytes received per device per step (loops times trip count) and
+    each collective's result size in bytes (``sizes``)."""
     comp = None
     per_comp: dict[str, list] = {}
     trips: dict[str, int] = {}
@@ -72,13 +73,14 @@ def collectives(hlo: str, P: int) -> dict:
             trips[w.group(1)] = int(t.group(1)) if t else 1
     factor = {"all-gather": (P - 1) / P, "all-to-all": (P - 1) / P, "all-reduce": 2 * (P - 1) / P,
               "reduce-scatter": P - 1, "collective-permute": 1.0}
-    out = {k: {"count": 0, "bytes": 0.0} for k in _KINDS}
+    out = {k: {"count": 0, "bytes": 0.0, "sizes": []} for k in _KINDS}
     in_loops = 0
     for name, items in per_comp.items():
         mult = trips.get(name, 1)
         for kind, b in items:
             out[kind]["count"] += mult
             out[kind]["bytes"] += mult * factor[kind] * b
+            out[kind]["sizes"] += [b] * mult
             in_loops += mult if name in trips else 0
     out["in_loops"] = in_loops
     return out

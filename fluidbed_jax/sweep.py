@@ -91,8 +91,11 @@ def merge_shares(shares: list[xr.Dataset]) -> xr.Dataset:
     """The whole sweep from the results of :func:`sweep` with ``share = (i, n)`` for every ``i``:
     members in the product's order; ``wall_s``, ``compile_s`` and ``compiled_groups`` summed over
     the processes (each compiles its own groups)."""
+    # string coordinates as objects: numpy would keep the first share's width ('crank-ni')
+    shares = [p.assign_coords({k: p[k].astype(object) for k in p.coords if p[k].dtype.kind in "US"}) for p in shares]
     ds = xr.concat(shares, dim="member")
     ds = ds.isel(member=np.argsort(ds["member_index"].values)).drop_vars("member_index")
+    ds = ds.assign_coords({k: ("member", np.asarray(ds[k].values.tolist())) for k in ds.coords if ds[k].dtype == object})
     ds.attrs = dict(shares[0].attrs)
     for k, kind in (("wall_s", float), ("compile_s", float), ("compiled_groups", int)):
         ds.attrs[k] = kind(sum(kind(p.attrs[k]) for p in shares))

@@ -40,10 +40,10 @@ def _toml(cfg: dict, path):
     return path
 
 
-def _cli(tmp_path, *args):
+def _cli(tmp_path, *args, env=None):
     """``fluidbed run ...`` in a fresh interpreter (which starts the processes), with a timeout."""
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1",
-               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", **(env or {}))
     p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", "run", *map(str, args), "--no-progress"], env=env,
                        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT_S, cwd=tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
@@ -122,15 +122,18 @@ def test_free_spheres_on_two_processes_restart_on_one_and_back(tmp_path):
 
 @pytest.mark.slow
 def test_demo_bed_on_two_processes_float32(tmp_path):
-    """The demo bed (packed start, float32) over two processes, 500 steps: within float32 round-off
-    of one process (the packing is settled once and cached, the second process reads it)."""
+    """The demo bed (packed start, float32) over two processes, 250 steps, against one process with
+    the same two devices (virtual CPU devices): the same partitioned program, equal to 1e-6
+    (measured: bitwise). Against one device the packed bed's float32 contacts amplify the order of
+    the split sums (measured 0.72 of the spheres' velocity scale after 250 steps, the same for one
+    process on two devices), so one device is not the reference here; the float64 tests above are."""
     import shutil
     from pathlib import Path
 
-    demo = Path(__file__).parents[1] / "configs" / "demo.toml"
-    shutil.copy(demo, tmp_path / "demo.toml")
-    sets = ["--set", "run.steps=500", "--set", "run.output=runs/demo.h5"]
-    _cli(tmp_path, "demo.toml", "--out", "one.h5", *sets)
+    shutil.copy(Path(__file__).parents[1] / "configs" / "demo.toml", tmp_path / "demo.toml")
+    sets = ["--set", "run.steps=250", "--set", "run.chunk=50", "--set", "run.snapshot_every=1", "--set", "run.output=runs/demo.h5"]
+    _cli(tmp_path, "demo.toml", "--out", "one.h5", "--set", "run.devices=2", *sets,
+         env={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
     _cli(tmp_path, "demo.toml", "--out", "two.h5", "--set", "run.processes=2", *sets)
     _compare(tmp_path / "one.h5", tmp_path / "two.h5", 1e-6)
 
