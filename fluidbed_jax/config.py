@@ -45,7 +45,7 @@ class RunSection:
             _positive(f"run.{key}", getattr(self, key))
         for key in ("devices", "processes"):
             if not isinstance(getattr(self, key), int) or getattr(self, key) < 1:
-                raise ConfigError(f"run.{key} = {getattr(self, key)!r}: must be an integer >= 1")
+                raise ConfigError(f"run.{key} = {getattr(self, key)!r}: must be >= 1 (a whole number)")
         if self.snapshot_every < 0:
             raise ConfigError(f"run.snapshot_every = {self.snapshot_every}: must be >= 0 (0 = no field snapshots)")
         if self.output and not self.output.endswith((".h5", ".nc")):

@@ -30,6 +30,9 @@ BOX = {
                   "motion": "fixed"},
 }
 LAUNCH_TIMEOUT_S = 420
+# the launched processes compile with XLA's LLVM optimisation off: their cost is compilation (a few
+# dozen steps), and the values agree with the optimised build's to round-off
+FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
 
 
 def _toml(cfg: dict, path):
@@ -42,8 +45,8 @@ def _toml(cfg: dict, path):
 
 def _cli(tmp_path, *args, env=None):
     """``fluidbed run ...`` in a fresh interpreter (which starts the processes), with a timeout."""
-    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1",
-               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", **(env or {}))
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_ENABLE_X64": "1", "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax_cache"),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "XLA_FLAGS": FAST_COMPILE, **(env or {})}
     p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", "run", *map(str, args), "--no-progress"], env=env,
                        capture_output=True, text=True, timeout=LAUNCH_TIMEOUT_S, cwd=tmp_path)
     assert p.returncode == 0, p.stderr[-3000:]
@@ -69,8 +72,7 @@ def _compare(one, other, rtol):
     return worst
 
 
-def test_two_processes_equal_one_through_a_restart(tmp_path):
-    cfg = copy.deepcopy(BOX)
+def _two_processes_through_a_restart(tmp_path, cfg):
     run(cfg, tmp_path / "one.h5")
     toml = _toml(cfg, tmp_path / "box.toml")
     _cli(tmp_path, toml, "--out", "two.h5", "--set", "run.processes=2", "--set", "run.steps=10")
@@ -86,6 +88,19 @@ def test_two_processes_equal_one_through_a_restart(tmp_path):
                 assert h["p"].shape[1:] == (8, 12, 32)
     with h5py.File(tmp_path / "two.h5", "r") as h:
         assert h["p"].is_virtual and h["p"].shape == (3, 16, 12, 32)  # snapshots after chunks 0, 2 (the restart) and 4
+
+
+def test_two_processes_equal_one_through_a_restart(tmp_path):
+    """The gas alone (walls, inflow, outflow: the split pressure solve and stencils), the cheapest
+    case for the default suite; the spheres' cases are the slow tests below."""
+    cfg = copy.deepcopy(BOX)
+    del cfg["particles"]
+    _two_processes_through_a_restart(tmp_path, cfg)
+
+
+@pytest.mark.slow
+def test_fixed_spheres_on_two_processes_equal_one_through_a_restart(tmp_path):
+    _two_processes_through_a_restart(tmp_path, copy.deepcopy(BOX))
 
 
 @pytest.mark.slow
@@ -133,7 +148,7 @@ def test_demo_bed_on_two_processes_float32(tmp_path):
     shutil.copy(Path(__file__).parents[1] / "configs" / "demo.toml", tmp_path / "demo.toml")
     sets = ["--set", "run.steps=250", "--set", "run.chunk=50", "--set", "run.snapshot_every=1", "--set", "run.output=runs/demo.h5"]
     _cli(tmp_path, "demo.toml", "--out", "one.h5", "--set", "run.devices=2", *sets,
-         env={"XLA_FLAGS": "--xla_force_host_platform_device_count=2"})
+         env={"XLA_FLAGS": FAST_COMPILE + " --xla_force_host_platform_device_count=2"})
     _cli(tmp_path, "demo.toml", "--out", "two.h5", "--set", "run.processes=2", *sets)
     _compare(tmp_path / "one.h5", tmp_path / "two.h5", 1e-6)
 
