@@ -47,10 +47,23 @@ def _cli(tmp_path, *args, env=None):
     """``fluidbed run ...`` in a fresh interpreter (which starts the processes), with a timeout."""
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_ENABLE_X64": "1", "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jax_cache"),
            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0", "XLA_FLAGS": FAST_COMPILE, **(env or {})}
-    p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", "run", *map(str, args), "--no-progress"], env=env,
-                       capture_output=True, text=True, timeout=LAUNCH_TIMEOUT_S, cwd=tmp_path)
-    assert p.returncode == 0, p.stderr[-3000:]
-    return p
+    return _launch([sys.executable, "-m", "fluidbed_jax.cli", "run", *map(str, args), "--no-progress"], env, tmp_path)
+
+
+def _launch(cmd, env, cwd):
+    """Run ``cmd`` in its own process group; past :data:`LAUNCH_TIMEOUT_S` (a hung collective) the
+    whole group, the processes it started included, is killed and the test fails."""
+    import signal
+
+    p = subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = p.communicate(timeout=LAUNCH_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.communicate()
+        pytest.fail(f"{' '.join(map(str, cmd[2:5]))}: no end within {LAUNCH_TIMEOUT_S} s (a hung collective?): killed")
+    assert p.returncode == 0, err[-3000:]
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err)
 
 
 def _compare(one, other, rtol):
@@ -123,9 +136,7 @@ def test_free_spheres_on_two_processes_restart_on_one_and_back(tmp_path):
     # the run file reads through every tool that reads one: analyze (the DNS forces) and xdmf
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     for cmd in (["analyze", "mixed.h5", "--json"], ["xdmf", "mixed.h5"]):
-        p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", *cmd], env=env, capture_output=True, text=True,
-                           cwd=tmp_path, timeout=LAUNCH_TIMEOUT_S)
-        assert p.returncode == 0, p.stderr[-2000:]
+        _launch([sys.executable, "-m", "fluidbed_jax.cli", *cmd], env, tmp_path)
     import h5py
 
     with h5py.File(tmp_path / "mixed_mesh.h5", "r") as m, open_run(tmp_path / "one.h5") as a:
@@ -167,9 +178,8 @@ def test_sweep_over_two_processes_equals_one(tmp_path):
     sets = ["--set", "fluid.viscosity=0.1,0.2,0.3", "--set", "numerics.viscous=explicit,crank-nicolson"]
     assert main(["sweep", str(toml), *sets, "--out", str(tmp_path / "one.h5"), "--json"]) == 0
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
-    p = subprocess.run([sys.executable, "-m", "fluidbed_jax.cli", "sweep", str(toml), *sets, "--out", "two.h5", "--processes", "2",
-                        "--json"], env=env, capture_output=True, text=True, timeout=LAUNCH_TIMEOUT_S, cwd=tmp_path)
-    assert p.returncode == 0, p.stderr[-3000:]
+    _launch([sys.executable, "-m", "fluidbed_jax.cli", "sweep", str(toml), *sets, "--out", "two.h5", "--processes", "2", "--json"],
+            env, tmp_path)
     assert sorted(x.name for x in tmp_path.iterdir() if "share" in x.name) == []  # the shares are joined and removed
     import xarray as xr
 
