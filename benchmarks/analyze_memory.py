@@ -71,17 +71,16 @@ def measure(path: Path) -> dict:
     out = path.with_name(path.stem + "_analysis.nc")
     out.unlink(missing_ok=True)
     t0 = time.perf_counter()
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     p = subprocess.run([sys.executable, "-c", "import sys; from fluidbed_jax.cli import main; sys.exit(main(sys.argv[1:]))",
                         "analyze", str(path), "--t-start", "0.01", "--out", str(out), "--overwrite", "--json"],
                        capture_output=True, text=True, env=dict(os.environ, JAX_PLATFORMS="cpu"))
     wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # the largest child so far: measure one file per process
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # the largest child so far: one file per process
     if p.returncode != 0:
         raise SystemExit(p.stderr[-2000:])
     summary = json.loads(p.stdout.strip().splitlines()[-1])
     return {"file": str(path), "bytes": path.stat().st_size, "snapshots": summary.get("snapshots"),
-            "peak_rss_mb": peak / 1024, "peak_before_mb": before / 1024, "wall_s": wall}
+            "peak_rss_mb": peak / 1024, "wall_s": wall}
 
 
 def main(argv=None) -> int:

@@ -106,7 +106,7 @@ def _field_meta(d: h5py.Dataset) -> dict:
                                             if k not in _SCALE_ATTRS}}
 
 
-def _map(dcpl, total: tuple, first: int, count: int, lo: int, hi: int, axis: int, source: str, dataset: str, src_first: int = 0):
+def _map(dcpl, total: tuple, first: int, count: int, lo: int, hi: int, axis: int, source: str, dataset: str):
     """Map ``count`` snapshots of the block ``[lo, hi)`` along field ``axis`` from ``source:dataset``."""
     shape = list(total[1:])
     width = list(shape)
@@ -115,8 +115,8 @@ def _map(dcpl, total: tuple, first: int, count: int, lo: int, hi: int, axis: int
     start = [first] + [0] * len(shape)
     start[1 + axis] = lo
     vs.select_hyperslab(tuple(start), (count,) + (1,) * len(shape), None, (1,) + tuple(width))
-    ss = h5s.create_simple((src_first + count,) + tuple(width), (h5s.UNLIMITED,) + tuple(width))
-    ss.select_hyperslab((src_first,) + (0,) * len(shape), (count,) + (1,) * len(shape), None, (1,) + tuple(width))
+    ss = h5s.create_simple((count,) + tuple(width), (h5s.UNLIMITED,) + tuple(width))
+    ss.select_hyperslab((0,) * (1 + len(shape)), (count,) + (1,) * len(shape), None, (1,) + tuple(width))
     dcpl.set_virtual(vs, source.encode(), dataset.encode(), ss)
 
 
@@ -171,12 +171,7 @@ def begin_segment(path, processes: int, axis: int) -> int:
                     h.move(f, f"{LEGACY}/{f}")
                 layout["segments"].append({"first": 0, "count": n, "processes": 1, "source": SELF,
                                            "blocks": {f: [[0, layout["fields"][f]["shape"][axis]]] for f in fields}})
-        used = sum(seg["count"] for seg in layout["segments"])
-        if used > n:  # a restart dropped records: the segments end at the file's count
-            for seg in reversed(layout["segments"]):
-                cut = min(seg["count"], used - n)
-                seg["count"] -= cut
-                used -= cut
+        _keep_first(layout, n)  # a restart dropped records: the segments end at the file's count
         layout["axis"] = axis
         layout["segments"].append({"first": n, "count": 0, "processes": processes,
                                    "blocks": {f: even_blocks(m["shape"][axis], processes) for f, m in layout["fields"].items()}})
@@ -237,6 +232,15 @@ def append_main_snapshot(path, time: float, step: int, particles: dict) -> None:
         rebuild(h, path, layout)
 
 
+def _keep_first(layout: dict, keep: int) -> None:
+    """Shorten the layout's segments, the last first, so that they map ``keep`` snapshots at most."""
+    used = sum(seg["count"] for seg in layout["segments"])
+    for seg in reversed(layout["segments"]):
+        cut = min(seg["count"], max(0, used - keep))
+        seg["count"] -= cut
+        used -= cut
+
+
 def drop_snapshots_after(path, keep: int) -> None:
     """Keep the first ``keep`` snapshots of a parts run file (its own snapshot records and the
     mapping; the part files keep their data, unmapped)."""
@@ -247,11 +251,7 @@ def drop_snapshots_after(path, keep: int) -> None:
                     s.name.lstrip("/") for s in d.dims[0].values()] and d.shape[0] > keep:
                 d.resize(keep, axis=0)
         layout = read_layout(h)
-        used = sum(seg["count"] for seg in layout["segments"])
-        for seg in reversed(layout["segments"]):
-            cut = min(seg["count"], max(0, used - keep))
-            seg["count"] -= cut
-            used -= cut
+        _keep_first(layout, keep)
         _write_layout(h, layout)
         rebuild(h, path, layout)
 
