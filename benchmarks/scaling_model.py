@@ -77,12 +77,43 @@ def measure(out: Path, parts=("cost", "split")) -> None:
         out.write_text(json.dumps(rec, indent=1))
     if "split" not in parts:
         return
+    from fluidbed_jax.ib.split import device_table
+    from fluidbed_jax.scene import particles_of
+
     rec["split"] = []
     for P in (2, 4):
-        col = collectives(compiled(cfg.replace({"run.devices": P})).as_text(), P)
-        rec["split"].append({"devices": P, "collectives": col})
-        print(P, {k: v for k, v in col.items() if isinstance(v, dict) and v["count"]}, flush=True)
+        c = cfg.replace({"run.devices": P})
+        scene = scene_from_config(c)
+        exe = jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
+        col = collectives(exe.as_text(), P)
+        cost = exe.cost_analysis()
+        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        # the spheres each device works on (fluidbed_jax.ib.split) at the start
+        pos = particles_of(initial_state(c, scene))[0]
+        table = device_table(pos, scene.grid, scene.shard_axis, P, scene.ib.kernel, scene.particles.radius_max, scene.particles.n)
+        rec["split"].append({"devices": P, "collectives": col, "bytes_accessed": float(cost.get("bytes accessed", float("nan"))),
+                             "device_spheres_max": int(max(table.count)), "capacity": scene.particles.device_spheres})
+        print(P, {k: v for k, v in col.items() if isinstance(v, dict) and v["count"]}, rec["split"][-1]["bytes_accessed"],
+              rec["split"][-1]["device_spheres_max"], flush=True)
     out.write_text(json.dumps(rec, indent=1))
+
+
+def _sphere_bytes(rec, per_sphere: float, field_ib: float):
+    """Per-device sphere bytes per step as ``(replicated, split)`` per sphere, and the effective
+    reach (m) beyond a slab of the spheres a device works on, from the split step at P = 4.
+
+    One device: ``per_sphere = r + s``. P = 4 (XLA's per-device cost of the partitioned step):
+    ``bytes_4 = (gas + field IB) / 4 + r N + s n_4``, with ``n_4`` the most spheres any device's table
+    lists (:mod:`fluidbed_jax.ib.split`). ``r``: what every device still does for every sphere (the
+    sphere state, collisions, marker positions and the per-marker sums over devices); ``s``: the
+    marker windows and the inner integral, done only for a device's own spheres."""
+    s4 = {r["devices"]: r for r in rec["split"]}[4]
+    n, n4 = rec["spheres"], s4["device_spheres_max"]
+    y = s4["bytes_accessed"] - (rec["gas"]["bytes_accessed"] + field_ib) / 4
+    r = max(0.0, (y - per_sphere * n4) / (n - n4))
+    width = rec.get("width_m", 0.0148)
+    reach = max(0.0, (n4 / n - 0.25) * width / 2)
+    return r, per_sphere - r, reach
 
 
 def model(path: Path) -> str:
@@ -94,10 +125,11 @@ def model(path: Path) -> str:
     per_sphere = (full["bytes_accessed"] - half["bytes_accessed"]) / (n_full - half["spheres"])
     field_ib = full["bytes_accessed"] - rec["gas"]["bytes_accessed"] - per_sphere * n_full  # IB work on whole fields
     b_gas = (rec["gas"]["bytes_accessed"] + field_ib) * SCALE  # split with the cells over the x 50 grid
-    b_sph = per_sphere * n_sph  # every device: all spheres (replicated)
+    r_sph, s_sph, reach = _sphere_bytes(rec, per_sphere, field_ib)
+    width = SCALE * rec.get("width_m", 0.0148)
     split = {r["devices"]: r["collectives"] for r in rec["split"]}
-    # all-reduces of the replicated spheres' marker values (smaller than a field; x 50 with the spheres)
-    # and of whole fields (XLA's partitioning of a sum over the split axis; x 50 with the cells, not / P)
+    # all-reduces of per-marker and per-sphere sums (x 50 with the spheres) and of whole fields
+    # (XLA's partitioning of a sum over the split axis; x 50 with the cells, not / P)
     field = 4 * rec["cells"][0] * rec["cells"][1] * rec["cells"][2]
     sizes = split[2]["all-reduce"]["sizes"]
     ar = {"count": len(sizes)}
@@ -110,8 +142,13 @@ def model(path: Path) -> str:
     share_bytes_4 = sum(v["bytes"] for k, v in rest4.items() if k != "collective-permute")  # at P = 4 of the paper bed
     count4 = sum(v["count"] for v in split[4].values() if isinstance(v, dict))
     bw = EFFICIENCY * HBM_BYTES_PER_S
-    t_gas1, t_sph = b_gas / bw, b_sph / bw
-    rows = ["| GPUs | gas compute | spheres (replicated) | all-reduces (markers, whole fields) | other collectives | step | speed-up over 8 (efficiency) |",
+
+    def sphere_time(n_total, P, box_width):
+        own = min(1.0, 1.0 / P + 2.0 * reach / box_width)  # the share of the spheres a device works on
+        return (r_sph * n_total + s_sph * n_total * own) / bw, own
+
+    t_gas1 = b_gas / bw
+    rows = ["| GPUs | gas compute | spheres (each device its own) | all-reduces (markers, spheres) | other collectives | step | speed-up over 8 (efficiency) |",
             "|---|---|---|---|---|---|---|"]
     ref = None
     for P in (8, 16, 32, 64):
@@ -119,24 +156,28 @@ def model(path: Path) -> str:
         t_ar = 2 * (P - 1) / P * (ar_raw + ar_field) / link + ar["count"] * lat
         share = share_bytes_4 * 4 * SCALE / P  # the fields' share a device sends through transposes
         t_rest = (halo + share) / link + (count4 - ar["count"]) * lat
+        t_sph, own = sphere_time(n_sph, P, width)
         t = t_gas1 / P + t_sph + t_ar + t_rest
         ref = ref or t
-        rows.append(f"| {P} | {1e3 * t_gas1 / P:.1f} ms | {1e3 * t_sph:.1f} ms | {1e3 * t_ar:.1f} ms | {1e3 * t_rest:.1f} ms | "
-                    f"{1e3 * t:.1f} ms | {ref / t:.2f} ({ref / t / (P / 8):.2f}) |")
+        rows.append(f"| {P} | {1e3 * t_gas1 / P:.1f} ms | {1e3 * t_sph:.1f} ms ({100 * own:.1f} % of them) | {1e3 * t_ar:.1f} ms | "
+                    f"{1e3 * t_rest:.1f} ms | {1e3 * t:.1f} ms | {ref / t:.2f} ({ref / t / (P / 8):.2f}) |")
     weak = ["| GPUs | spheres | step | efficiency against 8 |", "|---|---|---|---|"]
     base = None
-    for P in (8, 16, 32, 64):  # each GPU the bed x 50 / 64 of cells and spheres: the replicated part grows with P
+    for P in (8, 16, 32, 64):  # each GPU the bed x 50 / 64 of cells and spheres: the box widens with P
         link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
         f = P / 64
-        t = (t_gas1 / 64 + t_sph * f + (2 * (P - 1) / P * (ar_raw + ar_field) * f / link + ar["count"] * lat)
+        t_sph, _ = sphere_time(n_sph * f, P, width * f)
+        t = (t_gas1 / 64 + t_sph + (2 * (P - 1) / P * (ar_raw + ar_field) * f / link + ar["count"] * lat)
              + (halo + share_bytes_4 * 4 * SCALE / 64) / link + (count4 - ar["count"]) * lat)
         base = base or t
         weak.append(f"| {P} | {int(n_sph * f):,} | {1e3 * t:.1f} ms | {base / t:.2f} |")
     head = (f"paper bed x {SCALE}: {n_sph:,} spheres, {rec['markers_per_sphere']} markers each ({markers:.2e}), "
             f"{SCALE * rec['cells'][0]} x {rec['cells'][1]} x {rec['cells'][2]} cells; measured per step on one device: "
             f"gas {rec['gas']['bytes_accessed'] / 1e9:.2f} GB accessed, bed {full['bytes_accessed'] / 1e9:.2f} GB "
-            f"(paper bed; {per_sphere / 1e6:.3f} MB per sphere, {field_ib / 1e9:.2f} GB of IB work on whole fields), "
-            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of marker values and {ar_field / SCALE / 1e6:.1f} MB of whole fields")
+            f"(paper bed; {per_sphere / 1e6:.3f} MB per sphere, {field_ib / 1e9:.2f} GB of IB work on whole fields); "
+            f"split over devices {r_sph / 1e6:.3f} MB per sphere on every device and {s_sph / 1e6:.3f} MB per own sphere, "
+            f"a device's spheres reaching {1e3 * reach:.2f} mm beyond its slab; "
+            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of marker and sphere sums and {ar_field / SCALE / 1e6:.1f} MB of whole fields")
     return "\n".join([head, "", *rows, "", *weak])
 
 

@@ -44,8 +44,11 @@ from .fluid.step import FluidParams, FluidState, make_fluid_stages
 from .grid import Grid
 from .ib.inner import make_inner_integral
 from .ib.kernels import KERNELS
+from .ib.split import device_table
 from .ib.step import SCHEMES, IBScene, make_held_ib_stage, uniform_spacing
+from .layout import active
 from .particles import ParticleParams, ParticleScene, ParticleState, make_advance
+from .particles.state import OVERFLOW_BITS
 
 
 class BedState(eqx.Module):
@@ -79,7 +82,7 @@ INNER_FLUID = {"carried": "co-moving integral", "direct": "lagged rigid-body est
 assert set(INNER_FLUID) == set(SCHEMES), "every forcing scheme states its inner-fluid treatment"
 
 
-def inner_momentum_change(inner, vel_new, vel_old, pos, sphere_vel, radius, dt):
+def inner_momentum_change(inner, vel_new, vel_old, pos, sphere_vel, radius, dt, table=None):
     """``(dm, dl)``: the change over one step of the fluid momentum and angular momentum inside each
     sphere, following it (per unit fluid density).
 
@@ -89,8 +92,8 @@ def inner_momentum_change(inner, vel_new, vel_old, pos, sphere_vel, radius, dt):
     one fixed volume adds the flux of the smeared interface's momentum through it, a spurious thrust
     along v: 6 % of the drag at d/6, Re 32.) ``inner`` is :func:`fluidbed_jax.ib.inner.make_inner_integral`'s.
     """
-    m1, l1 = inner(vel_new, pos, radius)
-    m0, l0 = inner(vel_old, pos - dt * sphere_vel, radius)
+    m1, l1 = inner(vel_new, pos, radius, table)
+    m0, l0 = inner(vel_old, pos - dt * sphere_vel, radius, table)
     return m1 - m0, l1 - l0
 
 
@@ -119,8 +122,11 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         fp, pp = params.fluid, params.particles
         ps = state.particles
         R = jnp.asarray(pp.radius, dtype)
+        lay = active()  # fields split over devices: each works on the spheres near its slab
+        table = None if lay is None else device_table(ps.pos, grid, lay.axis, lay.devices, ib.kernel, pscene.radius_max,
+                                                      pscene.device_spheres or n)
         vel, H, f_ib, t_ib, mf = ib_stage(lambda f: predict(state.fluid, fp, f), ps.pos, ps.vel, ps.omega, R, fp,
-                                          state.marker_force)
+                                          state.marker_force, table=table)
         fluid = correct(vel, H, state.fluid, fp, hold=hold_after)
         vp = 4.0 / 3.0 * math.pi * R**3
         m_f = fp.density * vp
@@ -130,7 +136,7 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
             # change of the co-moving integral is the difference of the two (over one fixed volume it
             # would add the flux of the smeared interface's momentum, a thrust along v that made a
             # settling sphere fast: docs/results/ib_accuracy.md, ten Cate's settling sphere)
-            dm, dl = inner_momentum_change(inner, fluid.vel, state.fluid.vel, ps.pos, ps.vel, R, fp.dt)
+            dm, dl = inner_momentum_change(inner, fluid.vel, state.fluid.vel, ps.pos, ps.vel, R, fp.dt, table)
             force = f_ib + fp.density * dm / fp.dt
             torque = t_ib + fp.density * dl / fp.dt
         else:
@@ -143,6 +149,9 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
             external = (external - jnp.mean(external + m_p * g[None, :], axis=0, keepdims=True)
                         - m_p * jnp.mean(ps.vel, axis=0, keepdims=True) / fp.dt)
         new = advance(ps, pp, external, torque, fp.dt)
+        if table is not None:
+            over = jnp.any(table.count > table.idx.shape[1])
+            new = dataclasses.replace(new, overflow=new.overflow | jnp.where(over, OVERFLOW_BITS["device_spheres"], 0))
         if outflow_faces:
             r_out = ib.layout.marker_radius(R, h) + reach
             near = jnp.zeros((n,), bool)

@@ -9,8 +9,8 @@ per host (or per GPU), every process running the same program on its part of one
 
 ``run.devices`` counts the devices of one process; the mesh spans all processes' devices, the gas
 fields are split into slabs over it exactly as on one process (:mod:`fluidbed_jax.sharding`), and
-the spheres are replicated. On CPU the processes exchange through Gloo
-(``jax_cpu_collectives_implementation``). Each process writes its own slabs
+the sphere state is replicated (each device's immersed boundary works on its own spheres). On CPU
+the processes exchange through Gloo (``jax_cpu_collectives_implementation``). Each process writes its own slabs
 (:mod:`fluidbed_jax.parts`); process 0 writes everything that is replicated.
 """
 

@@ -25,7 +25,7 @@ from .scene import clock
 OVERLAP_CEILING = 0.10
 # the capacity bits worth growing when the chunk also went non-finite: the skin and margin bits of a
 # non-finite state say nothing
-_CAPACITY_BITS = ("cell_capacity", "max_neighbours", "max_contacts", "max_wall_contacts")
+_CAPACITY_BITS = ("cell_capacity", "max_neighbours", "max_contacts", "max_wall_contacts", "device_spheres")
 
 
 class Verdict(NamedTuple):

@@ -1,12 +1,14 @@
 """The step over several devices (``run.devices``): the gas fields split into slabs along one
-horizontal axis, the spheres replicated.
+horizontal axis, the sphere state replicated, the spheres' immersed-boundary work split.
 
 The fields of a resolved run (``u, v, w, p`` and the Adams–Bashforth tendencies) are laid out on a
 one-axis device mesh, each device holding a slab of the cells along ``run.shard_axis`` (x or y: a
 bed is tallest along z, but the bounded vertical axis carries the inflow and the outflow). Every other
 leaf of the state — the spheres, their contact histories, the clock — is replicated: a bed has
 ~10^3 spheres against ~10^6 cells, so replicating the particle step costs each device the same small
-amount and needs no particle migration.
+amount and needs no particle migration. The immersed boundary's work for free spheres (their
+markers' windows, the inner-fluid integral) is not replicated: each device does it for the spheres
+near its slab only (:mod:`fluidbed_jax.ib.split`), so that it shrinks with the device count.
 
 The partitioning itself is XLA's (GSPMD): the step is the single-device step, with the state's
 layout pinned at its entry and exit by :func:`jax.lax.with_sharding_constraint`; stencils along the
@@ -20,7 +22,11 @@ partitioning moves whole fields for them; they read the layout being traced from
   all-to-alls per solve (XLA sums the split contraction over devices: an all-reduce of the field);
 * the immersed boundary's interpolation and spreading (:mod:`fluidbed_jax.ib.transfer`): each
   device works on its block of the padded field plus a halo of W - 1 points from the next device
-  (XLA gathers the whole padded field onto every device for each interpolation).
+  (XLA gathers the whole padded field onto every device for each interpolation), for free spheres
+  on its own spheres' markers only;
+* the inner-fluid integral of free spheres (:mod:`fluidbed_jax.ib.inner`): each device sums the
+  window points of its block for its own spheres, and only the per-sphere sums are added over the
+  devices (XLA's partitioning of the window gathers all-reduces every sphere's whole window).
 
 ``benchmarks/sharding.py`` lists the collectives of a compiled step and their bytes.
 

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from ..grid import Grid
 from .markers import MarkerLayout
-from .transfer import MarkerSupport, interpolate, interpolate_all, make_stencils, materialised, spread, spread_all
+from .transfer import MarkerSupport, guard, interpolate, interpolate_all, make_stencils, materialised, spread, spread_all
 
 
 def marker_offsets(layout: MarkerLayout, radius, h, orientation=None, dtype=jnp.float32):
@@ -72,7 +72,7 @@ def direct_forcing(vel, stencils, target, iterations: int, vol_ratio, grid: Grid
     for _ in range(iterations):
         for c in range(3):
             # computed once (materialised): the spread and the force sums read it many times
-            slip = materialised(target[:, c] - interpolate(vel[c], stencils[c], grid), stencils[c].corner[0, 0] >= 0)
+            slip = materialised(target[:, c] - interpolate(vel[c], stencils[c], grid), guard(stencils[c]))
             vel[c] = vel[c] + spread(slip * vol_ratio, stencils[c], grid, grid.component_shape(c))
             incr[c] = incr[c] + slip
     return tuple(vel), jnp.stack(incr, axis=-1)

@@ -27,7 +27,7 @@ from ..fluid.step import FluidParams, FluidState, hold_mean_flow, make_fluid_sta
 from ..grid import Grid
 from .forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
 from .markers import MarkerLayout
-from .transfer import TRANSFERS, make_stencils, resolve_transfer, spread_all
+from .transfer import TRANSFERS, make_stencils, resolve_transfer, split_stencils, spread_all
 
 MOTIONS = ("fixed", "prescribed")
 # "carried": the last step's marker forces enter the predictor, and ``iterations`` passes of direct
@@ -109,8 +109,8 @@ def init_ib_state(fluid: FluidState, spheres: Spheres, scene: IBScene, grid: Gri
 def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
     """The fluid prediction and the immersed-boundary forcing, shared by every sphere motion.
 
-    Returns ``stage(predict, pos, vel_p, omega, radius, fluid_params, marker_force, stencils=None) ->
-    (vel, H, F_IB, T_IB, marker_force)``. ``predict(forcing) -> (vel, H)`` is the fluid prediction
+    Returns ``stage(predict, pos, vel_p, omega, radius, fluid_params, marker_force, stencils=None,
+    table=None) -> (vel, H, F_IB, T_IB, marker_force)``. ``predict(forcing) -> (vel, H)`` is the fluid prediction
     (:func:`fluidbed_jax.fluid.step.make_fluid_stages`) with an extra right-hand side ``forcing``
     (a MAC tuple or ``None``). The markers of spheres at ``pos`` (N, 3) are forced toward the rigid
     velocity ``vel_p + omega x r``; ``F_IB``, ``T_IB`` (N, 3) are the force (N) and torque (N m) of
@@ -127,15 +127,19 @@ def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
       step ends with meets the markers' velocity exactly, whatever ``dt``: the steady force does
       not depend on the time step.
 
-    ``stencils``: precomputed (fixed spheres), or ``None`` to build them from the markers.
+    ``stencils``: precomputed (fixed spheres), or ``None`` to build them from the markers;
+    ``table``: with the fields split over devices, the spheres each device works on
+    (:func:`fluidbed_jax.ib.split.device_table`), or ``None`` (every device every sphere).
     """
     h = uniform_spacing(grid)
     carried = scene.scheme == "carried"
 
-    def stage(predict, pos, vel_p, omega, radius, fp: FluidParams, marker_force, stencils=None):
+    def stage(predict, pos, vel_p, omega, radius, fp: FluidParams, marker_force, stencils=None, table=None):
         off = marker_offsets(scene.layout, radius, h, dtype=dtype)
         X, V = marker_kinematics(pos, vel_p, omega, off)
-        if stencils is None:
+        if table is not None:
+            stencils = split_stencils(X, table, scene.n_spheres, scene.kernel)
+        elif stencils is None:
             stencils = make_stencils(X, grid, scene.kernel, resolve_transfer(scene.transfer))
         dvl = scene.layout.marker_volume(radius, h)
         forcing = spread_all(marker_force * (dvl / h**3), stencils, grid) if carried else None

@@ -75,6 +75,35 @@ class MarkerSupport(eqx.Module):
         return _kernel(self.kernel)[1]
 
 
+class SplitStencil(eqx.Module):
+    """Markers ``X`` ``(N * L, 3)`` of ``N`` spheres for the transfers on fields split over devices,
+    with the device table of :mod:`fluidbed_jax.ib.split`: each device builds the stencils of its
+    own spheres' markers only, inside the split transfer, for component ``component``."""
+
+    X: jnp.ndarray
+    idx: jnp.ndarray  # (P, capacity) sphere indices per device
+    valid: jnp.ndarray  # (P, capacity)
+    n_spheres: int = eqx.field(static=True)
+    kernel: str = eqx.field(static=True, default="roma3")
+    component: int = eqx.field(static=True, default=0)
+
+    @property
+    def width(self) -> int:
+        return _kernel(self.kernel)[1]
+
+
+def split_stencils(X, table, n_spheres: int, kernel: str = "roma3"):
+    """The three components' :class:`SplitStencil` s of markers ``X`` under the device table ``table``."""
+    _kernel(kernel)
+    return tuple(SplitStencil(X=X, idx=table.idx, valid=table.valid, n_spheres=n_spheres, kernel=kernel, component=c)
+                 for c in range(3))
+
+
+def guard(st) -> jnp.ndarray:
+    """A value that is always true and depends on the stencil (for :func:`fluidbed_jax._fusion.materialised`)."""
+    return (st.idx[0, 0] if isinstance(st, SplitStencil) else st.corner[0, 0]) >= 0
+
+
 TRANSFERS = ("xla", "host")
 
 
@@ -229,6 +258,8 @@ def interpolate(field, st: Stencil, grid: Grid):
     W = st.width
     padded = _pad(field, grid, W, st.component)
     lay = active()
+    if isinstance(st, SplitStencil):
+        return _interpolate_selected(padded, st, lay, grid)
     if lay is not None:
         return _interpolate_split(padded, st, lay)
     return _weighted_windows(padded, st.corner, st.interp_weight, W)
@@ -259,8 +290,10 @@ def spread(values, st: Stencil, grid: Grid, shape):
     """``f_ijk = sum_l phi phi phi values_l`` (the caller folds in ``dV_l / h^3``): field of ``shape``."""
     W = st.width
     pshape = tuple(n + lo + hi for n, (lo, hi) in zip(shape, _pad_widths(grid, W)))
-    upd = _outer(st.spread_weight) * values[:, None, None, None]
     lay = active()
+    if isinstance(st, SplitStencil):
+        return _unpad(_spread_selected(values, st, pshape, lay, grid), grid, W, shape, st.component)
+    upd = _outer(st.spread_weight) * values[:, None, None, None]
     if lay is not None:
         out = _spread_split(upd, st.corner, pshape, lay)
     else:
@@ -377,4 +410,63 @@ def _spread_split(upd, corner, pshape, lay):
     split = PartitionSpec(*([None] * a), MESH_AXIS)
     rep = PartitionSpec()
     out = jax.shard_map(local, mesh=lay.mesh, in_specs=(rep, rep), out_specs=split)(upd, corner)
+    return lax.slice_in_dim(out, 0, pshape[a], axis=a)
+
+
+# The same with the spheres split (fluidbed_jax.ib.split): each device takes its row of the device
+# table, gathers those spheres' markers, builds their stencils, and works on them alone. Results go
+# back to the whole marker array by sphere index; a marker outside the device's block, or a padding
+# entry of the table, contributes zero.
+
+
+def _local_stencil(X, idx, valid, st: SplitStencil, grid: Grid, a: int, B: int):
+    """Device ``k``'s stencil of its spheres' markers, corners local to its block, and which of them
+    it holds."""
+    L = X.shape[0] // st.n_spheres
+    rows = idx[0]
+    Xs = X.reshape(st.n_spheres, L, 3)[rows].reshape(-1, 3)
+    loc = component_stencil(Xs, grid, st.kernel, st.component)
+    lc = loc.corner[:, a] - lax.axis_index(MESH_AXIS) * B
+    mine = (lc >= 0) & (lc < B) & jnp.repeat(valid[0], L)
+    return rows, L, loc.corner.at[:, a].set(jnp.clip(lc, 0, B - 1)), loc, mine
+
+
+def _interpolate_selected(padded, st: SplitStencil, lay, grid: Grid):
+    a, P, W = lay.axis, lay.devices, st.width
+    B = _blocks(padded.shape[a], P, W)
+    widths = [(0, 0)] * 3
+    widths[a] = (0, P * B - padded.shape[a])
+    padded = jnp.pad(padded, widths)
+
+    def local(block, X, idx, valid):
+        nxt = lax.ppermute(lax.slice_in_dim(block, 0, W - 1, axis=a), MESH_AXIS, [(i + 1, i) for i in range(P - 1)])
+        ext = jnp.concatenate([block, nxt], axis=a)
+        rows, L, corner, loc, mine = _local_stencil(X, idx, valid, st, grid, a, B)
+        vals = jnp.where(mine, _weighted_windows(ext, corner, loc.interp_weight, W), 0)
+        out = jnp.zeros((st.n_spheres, L), vals.dtype).at[rows].add(vals.reshape(-1, L))
+        return lax.psum(out.reshape(-1), MESH_AXIS)
+
+    split = PartitionSpec(*([None] * a), MESH_AXIS)
+    dev, rep = PartitionSpec(MESH_AXIS), PartitionSpec()
+    return jax.shard_map(local, mesh=lay.mesh, in_specs=(split, rep, dev, dev), out_specs=rep)(padded, st.X, st.idx, st.valid)
+
+
+def _spread_selected(values, st: SplitStencil, pshape, lay, grid: Grid):
+    a, P, W = lay.axis, lay.devices, st.width
+    B = _blocks(pshape[a], P, W)
+    ext_shape = list(pshape)
+    ext_shape[a] = B + W - 1
+
+    def local(values, X, idx, valid):
+        rows, L, corner, loc, mine = _local_stencil(X, idx, valid, st, grid, a, B)
+        vs = values.reshape(st.n_spheres, L)[rows].reshape(-1)
+        upd = _outer(loc.spread_weight) * jnp.where(mine, vs, 0)[:, None, None, None]
+        ext = lax.scatter_add(jnp.zeros(ext_shape, values.dtype), corner, upd, SCATTER_DIMS)
+        block = lax.slice_in_dim(ext, 0, B, axis=a)
+        halo = lax.ppermute(lax.slice_in_dim(ext, B, B + W - 1, axis=a), MESH_AXIS, [(i, i + 1) for i in range(P - 1)])
+        return lax.dynamic_update_slice_in_dim(block, lax.slice_in_dim(block, 0, W - 1, axis=a) + halo, 0, axis=a)
+
+    split = PartitionSpec(*([None] * a), MESH_AXIS)
+    dev, rep = PartitionSpec(MESH_AXIS), PartitionSpec()
+    out = jax.shard_map(local, mesh=lay.mesh, in_specs=(rep, rep, dev, dev), out_specs=split)(values, st.X, st.idx, st.valid)
     return lax.slice_in_dim(out, 0, pshape[a], axis=a)

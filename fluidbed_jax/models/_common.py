@@ -3,6 +3,7 @@ static scene, parameters and start, and the stable checkpoint names of the gas a
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -14,6 +15,7 @@ from ..fluid.operators import apply_velocity_bc
 from ..fluid.poisson import default_poisson_method
 from ..fluid.step import FluidParams, FluidState, zero_state
 from ..grid import Grid
+from ..ib.split import auto_capacity
 from ..particles import ParticleParams, faces_from_bc, particle_scene
 from ..sharding import SHARD_AXES, DeviceError, device_mesh
 from . import diagnostics as dg
@@ -104,6 +106,17 @@ def particle_scene_from_config(cfg, positions):
         pt.count, cfg.particle_box(), particle_faces(cfg), pt.diameter / 2, positions,
         substeps=cfg.collisions.substeps, contact_substeps=cfg.collisions.contact_substeps, search=cfg.collisions.search,
     )
+
+
+def split_spheres(pscene, cfg, grid: Grid, positions, scene_kw: dict):
+    """``pscene`` with its per-device sphere capacity (:mod:`fluidbed_jax.ib.split`) sized from
+    ``positions`` when the fields are split over devices; unchanged otherwise (or without positions:
+    every device then works on every sphere)."""
+    if scene_kw["devices"] <= 1 or positions is None:
+        return pscene
+    cap = auto_capacity(np.asarray(positions), grid, scene_kw["shard_axis"], scene_kw["devices"], cfg.ib.kernel,
+                        pscene.radius_max)
+    return dataclasses.replace(pscene, device_spheres=cap)
 
 
 def particle_params_from_config(cfg, dtype) -> ParticleParams:

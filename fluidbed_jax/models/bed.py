@@ -20,6 +20,7 @@ from ._common import (
     particle_keys,
     particle_params_from_config,
     particle_scene_from_config,
+    split_spheres,
     resolved_scene_kw,
     scene_grid,
     start_particles,
@@ -49,8 +50,9 @@ class BedModel(AbstractFreeSpheres):
     def from_config(self, cfg, positions) -> Scene:
         enable_precision(cfg)
         grid = scene_grid(cfg)
-        return Scene(model=self, ib=ib_scene(cfg, grid), particles=particle_scene_from_config(cfg, positions),
-                     **resolved_scene_kw(cfg, grid))
+        kw = resolved_scene_kw(cfg, grid)
+        return Scene(model=self, ib=ib_scene(cfg, grid), particles=split_spheres(particle_scene_from_config(cfg, positions),
+                                                                                 cfg, grid, positions, kw), **kw)
 
     def init(self, cfg, scene, positions):
         pos, vel0 = start_particles(cfg, scene, positions)

@@ -629,6 +629,8 @@ def reallocate(scene: ParticleScene, state: ParticleState, failed: ParticleState
         kw["max_contacts"] = int(math.ceil(factor * max(n_close, scene.max_contacts + 1)))
     if "max_wall_contacts" in reasons:
         kw["max_wall_contacts"] = int(math.ceil(factor * max(n_wclose, scene.max_wall_contacts + 1)))
+    if "device_spheres" in reasons:
+        kw["device_spheres"] = min(scene.n, int(math.ceil(factor * scene.device_spheres)) + 1)
     new = dataclasses.replace(scene, **kw)
     bits = jnp.zeros((), jnp.int32)
     if scene.search == "cells":

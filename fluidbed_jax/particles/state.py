@@ -38,6 +38,7 @@ OVERFLOW_BITS = {
     "stale_list": 16,  # a sphere moved more than skin/2 since the neighbour list was built
     "missed_contact": 32,  # a sphere moved farther in one step than the margin assumed (contacts may be missed)
     "radius": 64,  # a radius exceeds the scene's ``radius_max`` (cell size too small)
+    "device_spheres": 128,  # a device's slab reached more spheres than ``device_spheres`` (fluidbed_jax.ib.split)
 }
 
 
@@ -77,6 +78,8 @@ class ParticleScene:
             one step (collisions can speed spheres up within a step); checked after every step.
         loop_buckets: number of compiled sizes of the substep loop (full, 1/2, 1/4, ... of the contact
             capacities); each step runs the smallest that holds its contacts.
+        device_spheres: with the gas split over devices, the most spheres one device's immersed
+            boundary works on (:mod:`fluidbed_jax.ib.split`); 0: every sphere (no split of the spheres).
     """
 
     n: int
@@ -93,6 +96,7 @@ class ParticleScene:
     max_wall_contacts: int = 0
     margin_factor: float = 2.0
     loop_buckets: int = 3
+    device_spheres: int = 0
 
     def __post_init__(self):
         if self.n < 1:
