@@ -7,8 +7,15 @@ with the converged default: carried scheme, one pass) on the CPU and records wha
   with none (gas only, same grid): the spheres' share is the difference;
 * the marker count per sphere;
 * the collectives of the step split over 2 and 4 devices (``benchmarks/sharding.py``'s count):
-  their number and the bytes a device receives, split into the replicated spheres' marker
-  reductions (all-reduces) and the rest (halos, transposes, re-blocking).
+  their number and the bytes a device receives, split into the marker and per-sphere reductions
+  (all-reduces) and the rest (halos, transposes, re-blocking); the most spheres a device's table
+  lists (:mod:`fluidbed_jax.ib.split`) and the table's capacity;
+* the split step's bytes per device against the sphere count at a fixed table capacity (the work
+  every device repeats for every sphere) and against the capacity (per sphere a device works on).
+
+A single compiled step returns the state to the host's layout, so a staggered component whose faces
+the devices do not divide is gathered whole at its exit; inside a run's chunk (a ``lax.scan``) it
+stays split, and the gather happens once per chunk: the model counts it so.
 
 ``model`` turns them into strong- and weak-scaling tables under the assumptions it prints
 (HBM and link bandwidths, latencies, efficiency), for slabs along the bed's widened axis:
@@ -23,6 +30,7 @@ import argparse
 import json
 import os
 import sys
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,10 +43,11 @@ IB_BYTES_PER_S = 50e9  # InfiniBand NDR 400 Gb/s, one port per GPU (between node
 NVLINK_LATENCY_S = 10e-6  # one collective inside a node (NCCL, small messages)
 IB_LATENCY_S = 25e-6  # one collective across nodes
 GPUS_PER_NODE = 8
+CAPACITY_FACTOR = 1.5  # fluidbed_jax.ib.split.auto_capacity: 1.5 x the most spheres a device holds, + 4
 SCALE = 50  # the paper's bed x 50: 1e5 spheres, the box 50 times as wide along the split axis x
 
 
-def measure(out: Path, parts=("cost", "split")) -> None:
+def measure(out: Path, parts=("cost", "split", "slopes")) -> None:
     os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
     import jax
 
@@ -75,6 +84,8 @@ def measure(out: Path, parts=("cost", "split")) -> None:
                      "spheres": c.particles.count}
         print(name, rec[name], flush=True)
         out.write_text(json.dumps(rec, indent=1))
+    if "slopes" in parts:
+        _slopes(cfg, rec, out)
     if "split" not in parts:
         return
     from fluidbed_jax.ib.split import device_table
@@ -98,22 +109,47 @@ def measure(out: Path, parts=("cost", "split")) -> None:
     out.write_text(json.dumps(rec, indent=1))
 
 
-def _sphere_bytes(rec, per_sphere: float, field_ib: float):
-    """Per-device sphere bytes per step as ``(replicated, split)`` per sphere, and the effective
-    reach (m) beyond a slab of the spheres a device works on, from the split step at P = 4.
+def _slopes(cfg, rec, out: Path) -> None:
+    """The split step's per-device bytes against the sphere count at a fixed table capacity (what
+    every device does per sphere) and against the capacity at a fixed count (per table slot), at
+    P = 2: ``split_slopes`` of the record."""
+    import dataclasses
 
-    One device: ``per_sphere = r + s``. P = 4 (XLA's per-device cost of the partitioned step):
-    ``bytes_4 = (gas + field IB) / 4 + r N + s n_4``, with ``n_4`` the most spheres any device's table
-    lists (:mod:`fluidbed_jax.ib.split`). ``r``: what every device still does for every sphere (the
-    sphere state, collisions, marker positions and the per-marker sums over devices); ``s``: the
-    marker windows and the inner integral, done only for a device's own spheres."""
+    import jax
+
+    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+
+    n = cfg.particles.count
+    points = {}
+    for count, cap in ((n, n // 2), (n // 2, n // 2), (n, n)):
+        c = cfg.replace({"run.devices": 2, "particles.count": count})
+        scene = scene_from_config(c)
+        scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles, device_spheres=cap))
+        exe = jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
+        cost = exe.cost_analysis()
+        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        points[f"{count}/{cap}"] = float(cost.get("bytes accessed", float("nan")))
+        print("slopes", count, cap, points[f"{count}/{cap}"], flush=True)
+    rec["split_slopes"] = {"devices": 2, "bytes_accessed": points,
+                           "per_sphere": (points[f"{n}/{n // 2}"] - points[f"{n // 2}/{n // 2}"]) / (n - n // 2),
+                           "per_slot": (points[f"{n}/{n}"] - points[f"{n}/{n // 2}"]) / (n - n // 2)}
+    out.write_text(json.dumps(rec, indent=1))
+
+
+def _sphere_bytes(rec):
+    """Per-device sphere bytes per step as ``(replicated, slot)``, and the effective reach (m) beyond
+    a slab of the spheres a device works on.
+
+    ``replicated``: what every device does for every sphere in the box (the sphere state,
+    collisions, marker positions, the per-marker sums over devices), the slope of the split step's
+    bytes against the sphere count at a fixed table capacity; ``slot``: what it does per slot of its
+    sphere table (marker windows, inner integral), the slope against the capacity at a fixed count
+    (:func:`_slopes`). The reach follows from the most spheres a device's table lists at P = 4."""
+    sl = rec["split_slopes"]
+    n = rec["spheres"]
     s4 = {r["devices"]: r for r in rec["split"]}[4]
-    n, n4 = rec["spheres"], s4["device_spheres_max"]
-    y = s4["bytes_accessed"] - (rec["gas"]["bytes_accessed"] + field_ib) / 4
-    r = max(0.0, (y - per_sphere * n4) / (n - n4))
-    width = rec.get("width_m", 0.0148)
-    reach = max(0.0, (n4 / n - 0.25) * width / 2)
-    return r, per_sphere - r, reach
+    reach = max(0.0, (s4["device_spheres_max"] / n - 0.25) * rec.get("width_m", 0.0148) / 2)
+    return sl["per_sphere"], sl["per_slot"], reach
 
 
 def model(path: Path) -> str:
@@ -125,7 +161,7 @@ def model(path: Path) -> str:
     per_sphere = (full["bytes_accessed"] - half["bytes_accessed"]) / (n_full - half["spheres"])
     field_ib = full["bytes_accessed"] - rec["gas"]["bytes_accessed"] - per_sphere * n_full  # IB work on whole fields
     b_gas = (rec["gas"]["bytes_accessed"] + field_ib) * SCALE  # split with the cells over the x 50 grid
-    r_sph, s_sph, reach = _sphere_bytes(rec, per_sphere, field_ib)
+    r_sph, s_sph, reach = _sphere_bytes(rec)
     width = SCALE * rec.get("width_m", 0.0148)
     split = {r["devices"]: r["collectives"] for r in rec["split"]}
     # all-reduces of per-marker and per-sphere sums (x 50 with the spheres) and of whole fields
@@ -137,15 +173,23 @@ def model(path: Path) -> str:
     ar_field = sum(b for b in sizes if b >= field / 2) * SCALE
     # the rest: halos of slabs whose cross-section is the paper bed's (the box widened along x) and
     # the transposes and re-blocking, which carry a device's share of the fields (x 50 / P)
+    # the whole-field all-gathers: a staggered component with one face more than the devices divide
+    # is held whole between chunks (the jitted chunk's input and output), gathered once per chunk
+    # of run.chunk steps, not per step (inside the chunk's scan it stays split, padded by XLA)
+    chunk = tomllib.loads((ROOT / rec["config"]).read_text())["run"]["chunk"]
+    ag4 = split[4]["all-gather"]["sizes"]
+    at_chunk = sum(b for b in ag4 if b >= field / 2) * SCALE  # the face fields, x 50 with the cells
     rest4 = {k: v for k, v in split[4].items() if isinstance(v, dict) and k != "all-reduce"}
     halo = rest4["collective-permute"]["bytes"]  # two neighbours: independent of P beyond 4
-    share_bytes_4 = sum(v["bytes"] for k, v in rest4.items() if k != "collective-permute")  # at P = 4 of the paper bed
-    count4 = sum(v["count"] for v in split[4].values() if isinstance(v, dict))
+    # at P = 4 of the paper bed, less the once-per-chunk gathers
+    share_bytes_4 = sum(v["bytes"] for k, v in rest4.items() if k != "collective-permute") - 0.75 * at_chunk / SCALE
+    count4 = sum(v["count"] for v in split[4].values() if isinstance(v, dict)) - sum(b >= field / 2 for b in ag4)
     bw = EFFICIENCY * HBM_BYTES_PER_S
 
     def sphere_time(n_total, P, box_width):
         own = min(1.0, 1.0 / P + 2.0 * reach / box_width)  # the share of the spheres a device works on
-        return (r_sph * n_total + s_sph * n_total * own) / bw, own
+        slots = min(n_total, CAPACITY_FACTOR * n_total * own + 4)  # its table's static capacity
+        return (r_sph * n_total + s_sph * slots) / bw, own
 
     t_gas1 = b_gas / bw
     rows = ["| GPUs | gas compute | spheres (each device its own) | all-reduces (markers, spheres) | other collectives | step | speed-up over 8 (efficiency) |",
@@ -155,7 +199,7 @@ def model(path: Path) -> str:
         link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
         t_ar = 2 * (P - 1) / P * (ar_raw + ar_field) / link + ar["count"] * lat
         share = share_bytes_4 * 4 * SCALE / P  # the fields' share a device sends through transposes
-        t_rest = (halo + share) / link + (count4 - ar["count"]) * lat
+        t_rest = (halo + share + (P - 1) / P * at_chunk / chunk) / link + (count4 - ar["count"]) * lat
         t_sph, own = sphere_time(n_sph, P, width)
         t = t_gas1 / P + t_sph + t_ar + t_rest
         ref = ref or t
@@ -168,16 +212,18 @@ def model(path: Path) -> str:
         f = P / 64
         t_sph, _ = sphere_time(n_sph * f, P, width * f)
         t = (t_gas1 / 64 + t_sph + (2 * (P - 1) / P * (ar_raw + ar_field) * f / link + ar["count"] * lat)
-             + (halo + share_bytes_4 * 4 * SCALE / 64) / link + (count4 - ar["count"]) * lat)
+             + (halo + share_bytes_4 * 4 * SCALE / 64 + (P - 1) / P * at_chunk * f / chunk) / link + (count4 - ar["count"]) * lat)
         base = base or t
         weak.append(f"| {P} | {int(n_sph * f):,} | {1e3 * t:.1f} ms | {base / t:.2f} |")
     head = (f"paper bed x {SCALE}: {n_sph:,} spheres, {rec['markers_per_sphere']} markers each ({markers:.2e}), "
             f"{SCALE * rec['cells'][0]} x {rec['cells'][1]} x {rec['cells'][2]} cells; measured per step on one device: "
             f"gas {rec['gas']['bytes_accessed'] / 1e9:.2f} GB accessed, bed {full['bytes_accessed'] / 1e9:.2f} GB "
             f"(paper bed; {per_sphere / 1e6:.3f} MB per sphere, {field_ib / 1e9:.2f} GB of IB work on whole fields); "
-            f"split over devices {r_sph / 1e6:.3f} MB per sphere on every device and {s_sph / 1e6:.3f} MB per own sphere, "
+            f"split over devices {r_sph / 1e6:.3f} MB per sphere on every device and {s_sph / 1e6:.3f} MB per slot of its sphere table "
+            f"(capacity {CAPACITY_FACTOR} x its spheres), "
             f"a device's spheres reaching {1e3 * reach:.2f} mm beyond its slab; "
-            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of marker and sphere sums and {ar_field / SCALE / 1e6:.1f} MB of whole fields")
+            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of marker and sphere sums and {ar_field / SCALE / 1e6:.1f} MB of whole fields; "
+            f"{at_chunk / SCALE / 1e6:.1f} MB of face fields gathered once per chunk of {chunk} steps")
     return "\n".join([head, "", *rows, "", *weak])
 
 
@@ -185,7 +231,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("cmd", choices=("measure", "model"))
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "results" / "scaling_model.json")
-    ap.add_argument("--parts", nargs="+", default=["cost", "split"], choices=("cost", "split"))
+    ap.add_argument("--parts", nargs="+", default=["cost", "split", "slopes"], choices=("cost", "split", "slopes"))
     args = ap.parse_args(argv)
     if args.cmd == "measure":
         measure(args.json, tuple(args.parts))
