@@ -47,16 +47,27 @@ CAPACITY_FACTOR = 1.5  # fluidbed_jax.ib.split.auto_capacity: 1.5 x the most sph
 SCALE = 50  # the paper's bed x 50: 1e5 spheres, the box 50 times as wide along the split axis x
 
 
-def measure(out: Path, parts=("cost", "split", "slopes")) -> None:
-    os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
+def _compile(c, scene=None):
+    """The compiled step of config ``c`` (its scene unless ``scene`` is given) and its bytes accessed."""
     import jax
 
+    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+
+    scene = scene or scene_from_config(c)
+    exe = jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
+    cost = exe.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    return exe, cost
+
+
+def measure(out: Path, parts=("cost", "split", "slopes")) -> None:
+    os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=4")
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from sharding import collectives
 
     from fluidbed_jax.config import load_config
     from fluidbed_jax.ib.markers import auto_marker_count
-    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+    from fluidbed_jax.scene import initial_state, scene_from_config
 
     cfg = load_config(ROOT / "configs" / "paper_bed.toml").replace({
         "particles.init": "lattice", "particles.positions_file": "", "particles.region": [0.0] * 6,
@@ -64,10 +75,6 @@ def measure(out: Path, parts=("cost", "split", "slopes")) -> None:
     rec = {"config": "configs/paper_bed.toml", "cells": list(cfg.domain.cells), "spheres": cfg.particles.count,
            "precision": cfg.run.precision, "markers_per_sphere": int(cfg.ib.markers or auto_marker_count(
                cfg.particles.diameter / 2, cfg.domain.size[0] / cfg.domain.cells[0], cfg.ib.retraction))}
-
-    def compiled(c):
-        scene = scene_from_config(c)
-        return jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
 
     if out.exists():  # the parts measured before are kept
         rec = {**json.loads(out.read_text()), **rec}
@@ -78,8 +85,7 @@ def measure(out: Path, parts=("cost", "split", "slopes")) -> None:
     for name, c in variants if "cost" in parts else ():
         if name in rec:
             continue
-        cost = compiled(c).cost_analysis()
-        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        cost = _compile(c)[1]
         rec[name] = {"bytes_accessed": float(cost.get("bytes accessed", float("nan"))), "flops": float(cost.get("flops", float("nan"))),
                      "spheres": c.particles.count}
         print(name, rec[name], flush=True)
@@ -95,10 +101,8 @@ def measure(out: Path, parts=("cost", "split", "slopes")) -> None:
     for P in (2, 4):
         c = cfg.replace({"run.devices": P})
         scene = scene_from_config(c)
-        exe = jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
+        exe, cost = _compile(c, scene)
         col = collectives(exe.as_text(), P)
-        cost = exe.cost_analysis()
-        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         # the spheres each device works on (fluidbed_jax.ib.split) at the start
         pos = particles_of(initial_state(c, scene))[0]
         table = device_table(pos, scene.grid, scene.shard_axis, P, scene.ib.kernel, scene.particles.radius_max, scene.particles.n)
@@ -115,9 +119,7 @@ def _slopes(cfg, rec, out: Path) -> None:
     P = 2: ``split_slopes`` of the record."""
     import dataclasses
 
-    import jax
-
-    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+    from fluidbed_jax.scene import scene_from_config
 
     n = cfg.particles.count
     points = {}
@@ -125,15 +127,22 @@ def _slopes(cfg, rec, out: Path) -> None:
         c = cfg.replace({"run.devices": 2, "particles.count": count})
         scene = scene_from_config(c)
         scene = dataclasses.replace(scene, particles=dataclasses.replace(scene.particles, device_spheres=cap))
-        exe = jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
-        cost = exe.cost_analysis()
-        cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+        cost = _compile(c, scene)[1]
         points[f"{count}/{cap}"] = float(cost.get("bytes accessed", float("nan")))
         print("slopes", count, cap, points[f"{count}/{cap}"], flush=True)
     rec["split_slopes"] = {"devices": 2, "bytes_accessed": points,
                            "per_sphere": (points[f"{n}/{n // 2}"] - points[f"{n // 2}/{n // 2}"]) / (n - n // 2),
                            "per_slot": (points[f"{n}/{n}"] - points[f"{n}/{n // 2}"]) / (n - n // 2)}
     out.write_text(json.dumps(rec, indent=1))
+
+
+def _config(rec) -> dict:
+    return tomllib.loads((ROOT / rec["config"]).read_text())
+
+
+def _width(rec) -> float:
+    """The measured bed's extent (m) along the split axis x."""
+    return float(_config(rec)["domain"]["size"][0])
 
 
 def _sphere_bytes(rec):
@@ -148,7 +157,7 @@ def _sphere_bytes(rec):
     sl = rec["split_slopes"]
     n = rec["spheres"]
     s4 = {r["devices"]: r for r in rec["split"]}[4]
-    reach = max(0.0, (s4["device_spheres_max"] / n - 0.25) * rec.get("width_m", 0.0148) / 2)
+    reach = max(0.0, (s4["device_spheres_max"] / n - 0.25) * _width(rec) / 2)
     return sl["per_sphere"], sl["per_slot"], reach
 
 
@@ -162,7 +171,7 @@ def model(path: Path) -> str:
     field_ib = full["bytes_accessed"] - rec["gas"]["bytes_accessed"] - per_sphere * n_full  # IB work on whole fields
     b_gas = (rec["gas"]["bytes_accessed"] + field_ib) * SCALE  # split with the cells over the x 50 grid
     r_sph, s_sph, reach = _sphere_bytes(rec)
-    width = SCALE * rec.get("width_m", 0.0148)
+    width = SCALE * _width(rec)
     split = {r["devices"]: r["collectives"] for r in rec["split"]}
     # all-reduces of per-marker and per-sphere sums (x 50 with the spheres) and of whole fields
     # (XLA's partitioning of a sum over the split axis; x 50 with the cells, not / P)
@@ -171,14 +180,14 @@ def model(path: Path) -> str:
     ar = {"count": len(sizes)}
     ar_raw = sum(b for b in sizes if b < field / 2) * SCALE
     ar_field = sum(b for b in sizes if b >= field / 2) * SCALE
-    # the rest: halos of slabs whose cross-section is the paper bed's (the box widened along x) and
-    # the transposes and re-blocking, which carry a device's share of the fields (x 50 / P)
     # the whole-field all-gathers: a staggered component with one face more than the devices divide
     # is held whole between chunks (the jitted chunk's input and output), gathered once per chunk
     # of run.chunk steps, not per step (inside the chunk's scan it stays split, padded by XLA)
-    chunk = tomllib.loads((ROOT / rec["config"]).read_text())["run"]["chunk"]
+    chunk = _config(rec)["run"]["chunk"]
     ag4 = split[4]["all-gather"]["sizes"]
     at_chunk = sum(b for b in ag4 if b >= field / 2) * SCALE  # the face fields, x 50 with the cells
+    # the rest: halos of slabs whose cross-section is the paper bed's (the box widened along x) and
+    # the transposes and re-blocking, which carry a device's share of the fields (x 50 / P)
     rest4 = {k: v for k, v in split[4].items() if isinstance(v, dict) and k != "all-reduce"}
     halo = rest4["collective-permute"]["bytes"]  # two neighbours: independent of P beyond 4
     # at P = 4 of the paper bed, less the once-per-chunk gathers
