@@ -7,15 +7,17 @@ with the converged default: carried scheme, one pass) on the CPU and records wha
   with none (gas only, same grid): the spheres' share is the difference;
 * the marker count per sphere;
 * the collectives of the step split over 2 and 4 devices (``benchmarks/sharding.py``'s count):
-  their number and the bytes a device receives, split into the marker and per-sphere reductions
-  (all-reduces) and the rest (halos, transposes, re-blocking); the most spheres a device's table
-  lists (:mod:`fluidbed_jax.ib.split`) and the table's capacity;
+  their number and the bytes a device receives, split into the per-sphere reductions (all-reduces),
+  the neighbours' table rows of carried marker forces and the rest (halos, transposes); the most
+  spheres a device's table lists (:mod:`fluidbed_jax.ib.split`) and the table's capacity;
 * the split step's bytes per device against the sphere count at a fixed table capacity (the work
   every device repeats for every sphere) and against the capacity (per sphere a device works on).
 
-A single compiled step returns the state to the host's layout, so a staggered component whose faces
-the devices do not divide is gathered whole at its exit; inside a run's chunk (a ``lax.scan``) it
-stays split, and the gather happens once per chunk: the model counts it so.
+The step is compiled as a run's scan repeats it, on its carry (``benchmarks/sharding.py``'s
+``compile_step``): the marker forces on the device tables, converted per marker once per chunk. A
+single compiled step still returns the fields to the host's layout, so a staggered component whose
+faces the devices do not divide is gathered whole at its exit; inside a run's chunk it stays split,
+and the gather happens once per chunk: the model counts it so.
 
 ``model`` turns them into strong- and weak-scaling tables under the assumptions it prints
 (HBM and link bandwidths, latencies, efficiency), for slabs along the bed's widened axis:
@@ -49,12 +51,13 @@ SCALE = 50  # the paper's bed x 50: 1e5 spheres, the box 50 times as wide along 
 
 def _compile(c, scene=None):
     """The compiled step of config ``c`` (its scene unless ``scene`` is given) and its bytes accessed."""
-    import jax
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from sharding import compile_step
 
-    from fluidbed_jax.scene import initial_state, make_step, params_from_config, scene_from_config
+    from fluidbed_jax.scene import initial_state, params_from_config, scene_from_config
 
     scene = scene or scene_from_config(c)
-    exe = jax.jit(make_step(scene)).lower(initial_state(c, scene), params_from_config(c, scene)).compile()
+    exe = compile_step(scene, initial_state(c, scene), params_from_config(c, scene))
     cost = exe.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     return exe, cost
@@ -161,6 +164,19 @@ def _sphere_bytes(rec):
     return sl["per_sphere"], sl["per_slot"], reach
 
 
+def _row_permutes(rec, split4):
+    """The collective permutes of the neighbours' table rows at P = 4 (:func:`fluidbed_jax.ib.split.regather`):
+    their bytes a device receives per step, and that per slot of its table. Found by their sizes: a
+    row of ``capacity x L x 3`` float32 marker forces, ``capacity`` int32 sphere indices and
+    ``capacity`` valid flags."""
+    cap, L = {r["devices"]: r for r in rec["split"]}[4]["capacity"], rec["markers_per_sphere"]
+    sizes = (cap * L * 3 * 4, cap * 4, cap)
+    found = [b for b in split4["collective-permute"]["sizes"] if b in sizes]
+    if cap * L * 3 * 4 not in found:
+        raise SystemExit(f"no collective permute of a table row ({sizes[0]} bytes) in the measured step: rerun measure")
+    return float(sum(found)), float(sum(found)) / cap
+
+
 def model(path: Path) -> str:
     rec = json.loads(path.read_text())
     n_sph = rec["spheres"] * SCALE
@@ -189,7 +205,10 @@ def model(path: Path) -> str:
     # the rest: halos of slabs whose cross-section is the paper bed's (the box widened along x) and
     # the transposes and re-blocking, which carry a device's share of the fields (x 50 / P)
     rest4 = {k: v for k, v in split[4].items() if isinstance(v, dict) and k != "all-reduce"}
-    halo = rest4["collective-permute"]["bytes"]  # two neighbours: independent of P beyond 4
+    # the carried marker forces regathered from the two neighbours' table rows (fluidbed_jax.ib.split):
+    # values, sphere indices and valid flags of a whole row, which grow with the table's capacity
+    rows4, per_slot_rows = _row_permutes(rec, split[4])
+    halo = rest4["collective-permute"]["bytes"] - rows4  # field halos, two neighbours: independent of P beyond 4
     # at P = 4 of the paper bed, less the once-per-chunk gathers
     share_bytes_4 = sum(v["bytes"] for k, v in rest4.items() if k != "collective-permute") - 0.75 * at_chunk / SCALE
     count4 = sum(v["count"] for v in split[4].values() if isinstance(v, dict)) - sum(b >= field / 2 for b in ag4)
@@ -198,18 +217,18 @@ def model(path: Path) -> str:
     def sphere_time(n_total, P, box_width):
         own = min(1.0, 1.0 / P + 2.0 * reach / box_width)  # the share of the spheres a device works on
         slots = min(n_total, CAPACITY_FACTOR * n_total * own + 4)  # its table's static capacity
-        return (r_sph * n_total + s_sph * slots) / bw, own
+        return (r_sph * n_total + s_sph * slots) / bw, own, slots
 
     t_gas1 = b_gas / bw
-    rows = ["| GPUs | gas compute | spheres (each device its own) | all-reduces (markers, spheres) | other collectives | step | speed-up over 8 (efficiency) |",
+    rows = ["| GPUs | gas compute | spheres (each device its own) | all-reduces (per sphere) | other collectives | step | speed-up over 8 (efficiency) |",
             "|---|---|---|---|---|---|---|"]
     ref = None
     for P in (8, 16, 32, 64):
         link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
         t_ar = 2 * (P - 1) / P * (ar_raw + ar_field) / link + ar["count"] * lat
         share = share_bytes_4 * 4 * SCALE / P  # the fields' share a device sends through transposes
-        t_rest = (halo + share + (P - 1) / P * at_chunk / chunk) / link + (count4 - ar["count"]) * lat
-        t_sph, own = sphere_time(n_sph, P, width)
+        t_sph, own, slots = sphere_time(n_sph, P, width)
+        t_rest = (halo + per_slot_rows * slots + share + (P - 1) / P * at_chunk / chunk) / link + (count4 - ar["count"]) * lat
         t = t_gas1 / P + t_sph + t_ar + t_rest
         ref = ref or t
         rows.append(f"| {P} | {1e3 * t_gas1 / P:.1f} ms | {1e3 * t_sph:.1f} ms ({100 * own:.1f} % of them) | {1e3 * t_ar:.1f} ms | "
@@ -219,9 +238,10 @@ def model(path: Path) -> str:
     for P in (8, 16, 32, 64):  # each GPU the bed x 50 / 64 of cells and spheres: the box widens with P
         link, lat = (NVLINK_BYTES_PER_S, NVLINK_LATENCY_S) if P <= GPUS_PER_NODE else (IB_BYTES_PER_S, IB_LATENCY_S)
         f = P / 64
-        t_sph, _ = sphere_time(n_sph * f, P, width * f)
+        t_sph, _, slots = sphere_time(n_sph * f, P, width * f)
         t = (t_gas1 / 64 + t_sph + (2 * (P - 1) / P * (ar_raw + ar_field) * f / link + ar["count"] * lat)
-             + (halo + share_bytes_4 * 4 * SCALE / 64 + (P - 1) / P * at_chunk * f / chunk) / link + (count4 - ar["count"]) * lat)
+             + (halo + per_slot_rows * slots + share_bytes_4 * 4 * SCALE / 64 + (P - 1) / P * at_chunk * f / chunk) / link
+             + (count4 - ar["count"]) * lat)
         base = base or t
         weak.append(f"| {P} | {int(n_sph * f):,} | {1e3 * t:.1f} ms | {base / t:.2f} |")
     head = (f"paper bed x {SCALE}: {n_sph:,} spheres, {rec['markers_per_sphere']} markers each ({markers:.2e}), "
@@ -231,7 +251,8 @@ def model(path: Path) -> str:
             f"split over devices {r_sph / 1e6:.3f} MB per sphere on every device and {s_sph / 1e6:.3f} MB per slot of its sphere table "
             f"(capacity {CAPACITY_FACTOR} x its spheres), "
             f"a device's spheres reaching {1e3 * reach:.2f} mm beyond its slab; "
-            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of marker and sphere sums and {ar_field / SCALE / 1e6:.1f} MB of whole fields; "
+            f"all-reduces {ar['count']}: {ar_raw / SCALE / 1e6:.1f} MB of per-sphere sums and {ar_field / SCALE / 1e6:.1f} MB of whole fields; "
+            f"the neighbours' table rows of carried marker forces {rows4 / 1e6:.2f} MB at P = 4 ({per_slot_rows / 1e3:.1f} kB per slot); "
             f"{at_chunk / SCALE / 1e6:.1f} MB of face fields gathered once per chunk of {chunk} steps")
     return "\n".join([head, "", *rows, "", *weak])
 

@@ -86,14 +86,23 @@ def collectives(hlo: str, P: int) -> dict:
     return out
 
 
+def compile_step(scene, state, params):
+    """The compiled step of ``scene`` as a run's scan repeats it: on the carry of the step's
+    conversions (:func:`fluidbed_jax.driver.carried_state`; the bed on a device split keeps its marker
+    forces on the device tables inside a chunk), so that the once-per-chunk conversions are not
+    counted as a step's."""
+    from fluidbed_jax.driver import carry_conversions
+    from fluidbed_jax.scene import make_step
+
+    step = make_step(scene)
+    enter, _ = carry_conversions(step)
+    carry = jax.jit(enter)(state, params)
+    return jax.jit(step).lower(carry, params).compile()
+
+
 def main() -> int:
     from fluidbed_jax.config import load_config
-    from fluidbed_jax.scene import (
-        initial_state,
-        make_step,
-        params_from_config,
-        scene_from_config,
-    )
+    from fluidbed_jax.scene import initial_state, params_from_config, scene_from_config
 
     args = ARGS
     cfg = load_config(args.config)
@@ -110,7 +119,7 @@ def main() -> int:
         state = initial_state(c, scene)
         params = params_from_config(c, scene)
         t0 = time.perf_counter()
-        hlo = jax.jit(make_step(scene)).lower(state, params).compile().as_text()
+        hlo = compile_step(scene, state, params).as_text()
         compile_s = time.perf_counter() - t0
         col = collectives(hlo, P)
         total = sum(v["bytes"] for k, v in col.items() if k in _KINDS)

@@ -40,12 +40,14 @@ import math
 import equinox as eqx
 import jax.numpy as jnp
 
+from .driver import carried_state
 from .fluid.step import FluidParams, FluidState, make_fluid_stages
 from .grid import Grid
+from .ib.forcing import marker_offsets
 from .ib.inner import make_inner_integral
 from .ib.kernels import KERNELS
-from .ib.split import device_table
-from .ib.step import SCHEMES, IBScene, make_held_ib_stage, uniform_spacing
+from .ib.split import TableMarkers, device_table, from_table
+from .ib.step import SCHEMES, IBScene, make_held_ib_stage, to_table, uniform_spacing
 from .layout import active
 from .particles import ParticleParams, ParticleScene, ParticleState, make_advance
 from .particles.state import OVERFLOW_BITS
@@ -55,7 +57,8 @@ class BedState(eqx.Module):
     """Fluid + free spheres. ``force``/``torque``: hydrodynamic force (N) / torque (N m) on each sphere in
     the last step; ``accel``/``alpha``: each sphere's linear / angular acceleration over it;
     ``marker_force``: the last step's force per unit mass at each marker (m/s^2), which the carried
-    IB scheme adds to the next predictor at the markers' new positions."""
+    IB scheme adds to the next predictor at the markers' new positions; inside a run's scan on a
+    device split, the same on the device table (:class:`fluidbed_jax.ib.split.TableMarkers`)."""
 
     fluid: FluidState
     particles: ParticleState
@@ -122,11 +125,11 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         fp, pp = params.fluid, params.particles
         ps = state.particles
         R = jnp.asarray(pp.radius, dtype)
-        lay = active()  # fields split over devices: each works on the spheres near its slab
-        table = None if lay is None else device_table(ps.pos, grid, lay.axis, lay.devices, ib.kernel, pscene.radius_max,
-                                                      pscene.device_spheres or n)
+        # fields split over devices: each works on the spheres near its slab, the marker forces on
+        # its table (the carry of enter)
+        tab = None if active() is None else table(ps.pos)
         vel, H, f_ib, t_ib, mf = ib_stage(lambda f: predict(state.fluid, fp, f), ps.pos, ps.vel, ps.omega, R, fp,
-                                          state.marker_force, table=table)
+                                          state.marker_force, table=tab)
         fluid = correct(vel, H, state.fluid, fp, hold=hold_after)
         vp = 4.0 / 3.0 * math.pi * R**3
         m_f = fp.density * vp
@@ -136,7 +139,7 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
             # change of the co-moving integral is the difference of the two (over one fixed volume it
             # would add the flux of the smeared interface's momentum, a thrust along v that made a
             # settling sphere fast: docs/results/ib_accuracy.md, ten Cate's settling sphere)
-            dm, dl = inner_momentum_change(inner, fluid.vel, state.fluid.vel, ps.pos, ps.vel, R, fp.dt, table)
+            dm, dl = inner_momentum_change(inner, fluid.vel, state.fluid.vel, ps.pos, ps.vel, R, fp.dt, tab)
             force = f_ib + fp.density * dm / fp.dt
             torque = t_ib + fp.density * dl / fp.dt
         else:
@@ -149,8 +152,8 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
             external = (external - jnp.mean(external + m_p * g[None, :], axis=0, keepdims=True)
                         - m_p * jnp.mean(ps.vel, axis=0, keepdims=True) / fp.dt)
         new = advance(ps, pp, external, torque, fp.dt)
-        if table is not None:
-            over = jnp.any(table.count > table.idx.shape[1])
+        if tab is not None:
+            over = jnp.any(tab.count > tab.idx.shape[1])
             new = dataclasses.replace(new, overflow=new.overflow | jnp.where(over, OVERFLOW_BITS["device_spheres"], 0))
         if outflow_faces:
             r_out = ib.layout.marker_radius(R, h) + reach
@@ -163,4 +166,27 @@ def make_bed_step(grid: Grid, dtype, ib: IBScene, pscene: ParticleScene, *, visc
         alpha = (new.omega - ps.omega) / fp.dt
         return BedState(fluid=fluid, particles=new, force=force, torque=torque, accel=accel, alpha=alpha, marker_force=mf)
 
-    return step
+    def table(pos):
+        lay = active()
+        return device_table(pos, grid, lay.axis, lay.devices, ib.kernel, pscene.radius_max, pscene.device_spheres or n)
+
+    def enter(state: BedState, params: BedParams) -> BedState:
+        """The scan's carry: on a device split, the marker forces on the device table (module
+        :mod:`fluidbed_jax.ib.split`); otherwise the state itself."""
+        if active() is None:
+            return state
+        pos = state.particles.pos
+        off = marker_offsets(ib.layout, jnp.asarray(params.particles.radius, dtype), h, dtype=dtype)
+        return dataclasses.replace(state, marker_force=to_table(state.marker_force, grid, ib.kernel, table(pos), pos, off))
+
+    def leave(state: BedState, params: BedParams) -> BedState:
+        if not isinstance(state.marker_force, TableMarkers):
+            return state
+        return dataclasses.replace(state, marker_force=from_table(state.marker_force, n))
+
+    def one(state: BedState, params: BedParams) -> BedState:
+        if active() is not None and not isinstance(state.marker_force, TableMarkers):
+            return leave(step(enter(state, params), params), params)  # one step on its own
+        return step(state, params)
+
+    return carried_state(one, enter, leave)

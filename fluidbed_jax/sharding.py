@@ -26,7 +26,10 @@ partitioning moves whole fields for them; they read the layout being traced from
   on its own spheres' markers only;
 * the inner-fluid integral of free spheres (:mod:`fluidbed_jax.ib.inner`): each device sums the
   window points of its block for its own spheres, and only the per-sphere sums are added over the
-  devices (XLA's partitioning of the window gathers all-reduces every sphere's whole window).
+  devices (XLA's partitioning of the window gathers all-reduces every sphere's whole window);
+* the free spheres' marker values (:mod:`fluidbed_jax.ib.split`): held per device on its table
+  (split along their leading axis inside a scan), so that no marker value is reduced over the
+  devices in a step.
 
 ``benchmarks/sharding.py`` lists the collectives of a compiled step and their bytes.
 
@@ -45,7 +48,9 @@ import numpy as np
 from jax.sharding import AxisType, Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from .driver import carried_state, carry_conversions
 from .fluid.step import FluidState
+from .ib.split import TableMarkers
 from .layout import MESH_AXIS, Layout, tracing
 
 SHARD_AXES = {"x": 0, "y": 1}
@@ -76,14 +81,18 @@ def state_shardings(state, mesh: Mesh, axis: int):
     split = NamedSharding(mesh, P(*([None] * axis), MESH_AXIS))
     rep = NamedSharding(mesh, P())
 
+    rows = NamedSharding(mesh, P(MESH_AXIS))
+
     def node(x):
         if isinstance(x, FluidState):
             return FluidState(
                 vel=tuple(split for _ in x.vel), p=split, tendency=tuple(split for _ in x.tendency), time=rep, step=rep
             )
+        if isinstance(x, TableMarkers):  # a device table's rows (inside a scan's carry)
+            return TableMarkers(values=rows, idx=rows, valid=rows)
         return rep
 
-    return jax.tree.map(node, state, is_leaf=lambda x: isinstance(x, FluidState))
+    return jax.tree.map(node, state, is_leaf=lambda x: isinstance(x, (FluidState, TableMarkers)))
 
 
 def _pin(mesh: Mesh, axis: int):
@@ -118,13 +127,18 @@ def sharded_step(step: Callable, devices: int, axis: int) -> Callable:
     """``step`` with its state laid out on ``devices`` devices (fields split along ``axis``).
 
     The layout is pinned where a step starts and ends, so that a scan of steps keeps it from step to
-    step and XLA partitions everything in between.
+    step and XLA partitions everything in between; so are the conversions of a carried state
+    (:func:`fluidbed_jax.driver.carried_state`).
     """
     mesh = device_mesh(devices)
     pin = _pin(mesh, axis)
 
-    def run(state, params):
-        with tracing(Layout(mesh, axis)):
-            return pin(step(pin(state), params))
+    def traced(f):
+        def run(state, params):
+            with tracing(Layout(mesh, axis)):
+                return pin(f(pin(state), params))
 
-    return run
+        return run
+
+    enter, leave = carry_conversions(step)
+    return carried_state(traced(step), traced(enter), traced(leave))

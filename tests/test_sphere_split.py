@@ -1,9 +1,11 @@
 """The spheres split over devices (:mod:`fluidbed_jax.ib.split`): each device works on the spheres
 near its slab only.
 
-The default test checks the device table against the kernels' own supports on one device (every
-marker window corner and every inner-integral point a device holds belongs to a sphere of its row);
-the slow one runs a bed on two virtual devices with a capacity below the sphere count against one
+The default tests check the device table against the kernels' own supports on one device (every
+marker window corner and every inner-integral point a device holds belongs to a sphere of its row),
+and, on two and three virtual devices, the carried marker forces' move from one step's tables to the
+next as the spheres move (each marker's value from the one device or neighbour that held it); the
+slow one runs a bed on two virtual devices with a capacity below the sphere count against one
 device, and an overflowing capacity through the driver's reallocation.
 """
 
@@ -144,3 +146,73 @@ def test_bed_with_spheres_split_equals_one_device():
     assert out["overflow_2_short"] == ["device_spheres"], out  # one sphere short: flagged
     assert out["grown_capacity"] > out["most"] - 1 and out["overflow_after_redo"] == [], out
     assert out["2_short"] < TOL, out  # the redone chunk equals one device
+
+
+REGATHER = textwrap.dedent(
+    """
+    import json, sys
+    import numpy as np, jax, jax.numpy as jnp
+    jax.config.update("jax_enable_x64", True)
+    from fluidbed_jax.grid import Grid
+    from fluidbed_jax.ib.markers import fibonacci_sphere
+    from fluidbed_jax.ib.split import device_table, from_table, regather
+    from fluidbed_jax.ib.step import table_markers, to_table
+    from fluidbed_jax.layout import Layout, tracing
+    from fluidbed_jax.sharding import device_mesh
+
+    devices, periodic = int(sys.argv[1]), sys.argv[2] == "1"
+    kind = "periodic" if periodic else "wall"
+    grid = Grid((36, 8, 8), (9e-3, 2e-3, 2e-3), ((kind, kind), ("wall", "wall"), ("inflow", "outflow")))
+    R, n, L, h = 0.5e-3, 10, 60, 0.25e-3
+    rng = np.random.default_rng(devices)
+    pos0 = rng.uniform([R, R, R], [9e-3 - R, 2e-3 - R, 2e-3 - R], (n, 3))
+    if periodic:
+        pos0[0, 0] = 9e-3 - 0.3 * h  # a sphere whose markers wrap across the periodic boundary
+    off = jnp.asarray(0.9 * R * fibonacci_sphere(L))
+    mf = jnp.asarray(rng.standard_normal((n * L, 3)))
+    # every sphere moves 0.7 h along the split axis: the corners of many markers change block
+    shift = np.zeros(3); shift[0] = 0.7 * h
+    pos1 = pos0 + shift
+    lay = Layout(device_mesh(devices), 0)
+
+    def check(mf, pos0, pos1):
+        with tracing(lay):
+            t0 = device_table(pos0, grid, 0, devices, "roma3", R, n)
+            t1 = device_table(pos1, grid, 0, devices, "roma3", R, n)
+            old = to_table(mf, grid, "roma3", t0, pos0, off)
+            z = jnp.zeros_like(pos1)
+            _, _, own1 = table_markers(grid, "roma3", t1, pos1, z, z, off)
+            _, _, own0 = table_markers(grid, "roma3", t0, pos0, z, z, off)
+            got = regather(old, t1, n, periodic).reshape(own1.shape)
+            (rows,) = jax.vmap(lambda i: (mf.reshape(n, L, 3)[i].reshape(-1, 3),))(t1.idx)
+            want = jnp.where(own1, rows, 0)
+            # per marker component, the device that owns it before and after
+            owner = lambda own, t: jnp.zeros((n + 1, L, 3), jnp.int32).at[jnp.where(t.valid, t.idx, n)].add(  # noqa: E731
+                own.reshape(devices, -1, L, 3) * jnp.arange(devices)[:, None, None, None])[:n]
+            count = lambda own, t: jnp.zeros((n + 1, L, 3), jnp.int32).at[jnp.where(t.valid, t.idx, n)].add(  # noqa: E731
+                own.reshape(devices, -1, L, 3).astype(jnp.int32))[:n]
+            return (jnp.max(jnp.abs(jnp.where(own1, got, 0) - want)), jnp.max(jnp.abs(from_table(old, n) - mf)),
+                    jnp.sum(owner(own0, t0) != owner(own1, t1)), jnp.min(count(own0, t0)), jnp.max(count(own1, t1)),
+                    jnp.max(t1.count))
+
+    err, back, moved, once0, once1, most = (float(x) for x in jax.jit(check)(mf, jnp.asarray(pos0), jnp.asarray(pos1)))
+    print(json.dumps({"err": err, "back": back, "moved": moved, "once0": once0, "once1": once1, "most": most, "n": n}))
+    """
+)
+
+
+@pytest.mark.parametrize("devices, periodic", [(3, False), (3, True), (2, True)])
+def test_carried_marker_forces_follow_their_owner_to_the_next_table(devices, periodic):
+    """The last step's marker forces, laid out on the device tables of spheres that have moved 0.7 h
+    along the split axis (so that many markers change owner), are regathered from the device and its
+    neighbours exactly (each value taken from the one row that held it), and come back per marker
+    unchanged (``from_table``); every marker component has exactly one owner."""
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", JAX_PLATFORMS="cpu")
+    res = subprocess.run([sys.executable, "-c", REGATHER, str(devices), "1" if periodic else "0"], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["moved"] > 0, out  # some markers did change owner: the neighbours' rows were needed
+    assert out["once0"] == 1 and out["once1"] == 1, out  # one owner per marker component, before and after
+    assert out["most"] < out["n"], out  # each table a subset
+    assert out["err"] == 0.0 and out["back"] == 0.0, out  # copies, no arithmetic: exact

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from ..grid import Grid
 from .markers import MarkerLayout
-from .transfer import MarkerSupport, guard, interpolate, interpolate_all, make_stencils, materialised, spread, spread_all
+from .transfer import MarkerSupport, SplitStencil, guard, interpolate, interpolate_all, make_stencils, materialised, spread, spread_all
 
 
 def marker_offsets(layout: MarkerLayout, radius, h, orientation=None, dtype=jnp.float32):
@@ -52,7 +52,8 @@ def direct_forcing(vel, stencils, target, iterations: int, vol_ratio, grid: Grid
         vel: predicted velocity ``(u, v, w)``.
         stencils: the three component :class:`~fluidbed_jax.ib.transfer.Stencil` s (or
             :class:`~fluidbed_jax.ib.transfer.MarkerSupport` s for the host transfers).
-        target: ``(M, 3)`` marker velocities, m/s.
+        target: ``(M, 3)`` marker velocities, m/s (``(P, capacity L, 3)`` in the table layout
+            with :class:`~fluidbed_jax.ib.transfer.SplitStencil` s: :mod:`fluidbed_jax.ib.split`).
         iterations: forcing passes (1 = Uhlmann's direct forcing; > 1 multidirect).
         vol_ratio: ``dV_l / h^3``.
     Returns:
@@ -68,11 +69,14 @@ def direct_forcing(vel, stencils, target, iterations: int, vol_ratio, grid: Grid
             incr = incr + slip
         return vel, incr
     vel = list(vel)
-    incr = [jnp.zeros(target.shape[0], vel[0].dtype) for _ in range(3)]
+    incr = [jnp.zeros(target.shape[:-1], vel[0].dtype) for _ in range(3)]
     for _ in range(iterations):
         for c in range(3):
+            slip = target[..., c] - interpolate(vel[c], stencils[c], grid)
+            if isinstance(stencils[c], SplitStencil):  # the table layout: each marker on its owner only
+                slip = jnp.where(stencils[c].owned, slip, 0)
             # computed once (materialised): the spread and the force sums read it many times
-            slip = materialised(target[:, c] - interpolate(vel[c], stencils[c], grid), guard(stencils[c]))
+            slip = materialised(slip, guard(stencils[c]))
             vel[c] = vel[c] + spread(slip * vol_ratio, stencils[c], grid, grid.component_shape(c))
             incr[c] = incr[c] + slip
     return tuple(vel), jnp.stack(incr, axis=-1)

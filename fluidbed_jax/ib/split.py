@@ -10,11 +10,24 @@ sphere count, not with a device's share. Here each step first lists, for every d
 spheres whose kernel supports can reach its block (:func:`device_table`, from the centres along the
 split axis, conservative by two points), at most ``capacity`` of them; the split kernels
 (:mod:`fluidbed_jax.ib.transfer`, :mod:`fluidbed_jax.ib.inner`) then work on those spheres alone,
-each device on its own row of the table, and sum per marker or per sphere over the devices.
+each device on its own row of the table.
 
-Each marker (and each window point of the inner integral) is counted on exactly one device, the
-one whose block holds it, so the sums over devices add one non-zero term per entry: the results
-are those of the unsplit kernels.
+The markers' values live in the *table layout*: ``(P, capacity, L, ...)``, split over the devices,
+row ``k`` the ``L`` markers of each sphere of device ``k``'s table. Each marker component is *owned*
+by exactly one device, the one whose block holds its window corner; that device interpolates it,
+spreads it and adds it to its sphere's force and torque, and the others hold zero for it. So the
+forcing passes move no marker value between devices; only the per-sphere sums (force, torque, the
+inner integral: ``N x 3`` each) are added over the devices, each entry's terms coming from the
+owners, and the results are those of the unsplit kernels.
+
+The carried scheme keeps the last step's marker forces (:class:`TableMarkers`). As the spheres
+move, a marker's owner can change, but only to a neighbouring block (a marker moves far less than a
+block in a step), and the old owner's table held the sphere. So :func:`regather` lays the last
+step's forces out on the new table from the device's own row and its two neighbours' rows (two
+collective permutes of ``capacity x L x 3`` values, matched by an ``N``-long map from sphere index
+to slot), and each marker's value comes from the one row that held it. Between chunks of a run the
+forces are kept per marker, ``(N L, 3)`` (:func:`from_table`, one reduction per chunk), so that
+checkpoints, a grown capacity and a restart on another device count see the same state.
 
 ``capacity`` is static (it sizes the compiled arrays). A device whose spheres exceed it sets the
 particle state's ``device_spheres`` overflow bit (:data:`fluidbed_jax.particles.state.OVERFLOW_BITS`),
@@ -28,13 +41,26 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax import lax
+from jax.sharding import PartitionSpec
 
 from ..grid import Grid
+from ..layout import MESH_AXIS, active
 from .kernels import kernel as _kernel
 
 # points of slack on each side of a sphere's index range (floating-point floor, and the inner
 # integral's second call at the position one step back, which lies less than a spacing away)
 SLACK = 2
+
+
+class TableMarkers(NamedTuple):
+    """Marker values in the table layout: ``values`` ``(P, capacity, L, 3)``, each marker component
+    non-zero on its owner's row only, with the table that laid them out (``idx``, ``valid``
+    ``(P, capacity)``). Split over the devices along the leading axis."""
+
+    values: jnp.ndarray
+    idx: jnp.ndarray
+    valid: jnp.ndarray
 
 
 class Table(NamedTuple):
@@ -118,3 +144,74 @@ def auto_capacity(pos, grid: Grid, axis: int, devices: int, kernel: str, radius_
     n = int(pos.shape[0])
     most = int(jnp.max(jnp.sum(touching(jnp.asarray(pos)[:, axis], grid, axis, devices, kernel, radius_max), axis=1)))
     return min(n, int(math.ceil(factor * most)) + 4)
+
+
+def _dev():
+    return PartitionSpec(MESH_AXIS)
+
+
+def table_rows(table: Table, *arrays):
+    """Each device's rows of per-sphere arrays ``(N, ...)`` (replicated): ``(P, capacity, ...)``,
+    split over the devices (a padding entry reads sphere 0)."""
+    lay = active()
+    rep = PartitionSpec()
+    local = lambda idx, *xs: tuple(x[idx[0]][None] for x in xs)  # noqa: E731
+    return jax.shard_map(local, mesh=lay.mesh, in_specs=(_dev(),) + (rep,) * len(arrays),
+                         out_specs=(_dev(),) * len(arrays))(table.idx, *arrays)
+
+
+def _neighbour_perms(P: int, periodic: bool):
+    """The collective permutes that bring each device its lower and upper neighbours' rows: along a
+    bounded axis the end devices have one neighbour; along a periodic one the blocks wrap (with two
+    devices the lower and upper neighbour are the same device, fetched once)."""
+    if periodic:
+        perms = [[(i, (i + 1) % P) for i in range(P)], [((i + 1) % P, i) for i in range(P)]]
+        return perms[:1] if P == 2 else perms
+    return [[(i, i + 1) for i in range(P - 1)], [(i + 1, i) for i in range(P - 1)]]
+
+
+def _slots(idx, valid, n: int):
+    """``(n,)`` the slot of each sphere in a table row (``idx``, ``valid`` ``(capacity,)``), or -1."""
+    cap = idx.shape[0]
+    return jnp.full((n + 1,), -1, jnp.int32).at[jnp.where(valid, idx, n)].set(jnp.arange(cap, dtype=jnp.int32))[:n]
+
+
+def regather(old: TableMarkers, table: Table, n_spheres: int, periodic: bool):
+    """The marker values of ``old`` (laid out on the last step's table) on ``table``'s slots:
+    ``(P, capacity, L, 3)``, each marker's value taken from the one row of the device or its
+    neighbours that holds it (module docstring). A sphere new to the neighbourhood reads zero."""
+    lay = active()
+
+    def local(vals, oidx, ovalid, nidx, nvalid):
+        sources = [(vals, oidx, ovalid)]
+        for perm in _neighbour_perms(lay.devices, periodic):
+            sources.append(tuple(lax.ppermute(x, MESH_AXIS, perm) for x in (vals, oidx, ovalid)))
+        out = jnp.zeros(vals.shape[1:], vals.dtype)
+        for v, i, ok in sources:
+            slot = _slots(i[0], ok[0], n_spheres)[nidx[0]]
+            got = (slot >= 0) & nvalid[0]
+            out = out + jnp.where(got[:, None, None], v[0][jnp.maximum(slot, 0)], 0)
+        return out[None]
+
+    d = _dev()
+    return jax.shard_map(local, mesh=lay.mesh, in_specs=(d,) * 5, out_specs=d)(old.values, old.idx, old.valid,
+                                                                             table.idx, table.valid)
+
+
+def sphere_sums(values, idx, valid, n_spheres: int):
+    """Per-sphere sums of table-layout values ``(P, capacity, ...)`` over the devices: ``(N, ...)``
+    (replicated; an all-reduce of ``N x ...``)."""
+    lay = active()
+
+    def local(v, i, ok):
+        put = jnp.zeros((n_spheres + 1,) + v.shape[2:], v.dtype).at[jnp.where(ok[0], i[0], n_spheres)].add(v[0])
+        return lax.psum(put[:n_spheres], MESH_AXIS)
+
+    d = _dev()
+    return jax.shard_map(local, mesh=lay.mesh, in_specs=(d, d, d), out_specs=PartitionSpec())(values, idx, valid)
+
+
+def from_table(tm: TableMarkers, n_spheres: int):
+    """Table-layout marker values back per marker: ``(N L, 3)``, replicated (each marker from its
+    owner's row)."""
+    return sphere_sums(tm.values, tm.idx, tm.valid, n_spheres).reshape(-1, tm.values.shape[-1])

@@ -27,6 +27,8 @@ from ..fluid.step import FluidParams, FluidState, hold_mean_flow, make_fluid_sta
 from ..grid import Grid
 from .forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
 from .markers import MarkerLayout
+from ..layout import active
+from .split import TableMarkers, regather, sphere_sums, table_rows
 from .transfer import TRANSFERS, make_stencils, resolve_transfer, split_stencils, spread_all
 
 MOTIONS = ("fixed", "prescribed")
@@ -136,12 +138,19 @@ def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
 
     def stage(predict, pos, vel_p, omega, radius, fp: FluidParams, marker_force, stencils=None, table=None):
         off = marker_offsets(scene.layout, radius, h, dtype=dtype)
-        X, V = marker_kinematics(pos, vel_p, omega, off)
-        if table is not None:
-            stencils = split_stencils(X, table, scene.n_spheres, scene.kernel)
-        elif stencils is None:
-            stencils = make_stencils(X, grid, scene.kernel, resolve_transfer(scene.transfer))
         dvl = scene.layout.marker_volume(radius, h)
+        if table is not None:
+            return split_stage(predict, pos, vel_p, omega, off, dvl, fp, marker_force, table)
+        X, V = marker_kinematics(pos, vel_p, omega, off)
+        if stencils is None:
+            stencils = make_stencils(X, grid, scene.kernel, resolve_transfer(scene.transfer))
+        vel, H, incr = forced(predict, stencils, V, marker_force, dvl, fp)
+        force, torque = sphere_force_torque(incr, off, scene.n_spheres, dvl, fp.density, fp.dt)
+        return vel, H, force, torque, incr / fp.dt
+
+    def forced(predict, stencils, V, marker_force, dvl, fp: FluidParams):
+        """The prediction with the carried marker forces, the hold, and the forcing passes: the
+        forced velocity, ``H``, and the markers' summed increments ``dt F_l``."""
         forcing = spread_all(marker_force * (dvl / h**3), stencils, grid) if carried else None
         vel, H = predict(forcing)
         if hold is not None:
@@ -149,10 +158,48 @@ def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
         vel, incr = direct_forcing(vel, stencils, V, scene.iterations, dvl / h**3, grid)
         if carried:
             incr = incr + fp.dt * marker_force
-        force, torque = sphere_force_torque(incr, off, scene.n_spheres, dvl, fp.density, fp.dt)
-        return vel, H, force, torque, incr / fp.dt
+        return vel, H, incr
+
+    def split_stage(predict, pos, vel_p, omega, off, dvl, fp: FluidParams, marker_force: TableMarkers, table):
+        """The stage on the device table (:mod:`fluidbed_jax.ib.split`): every marker array in the
+        table layout, each device on the markers it owns."""
+        P, cap = table.idx.shape
+        V, stencils, owned = table_markers(grid, scene.kernel, table, pos, vel_p, omega, off)
+        mf = None
+        if carried:
+            mf = jnp.where(owned, regather(marker_force, table, scene.n_spheres, grid.periodic(active().axis)).reshape(V.shape), 0)
+        vel, H, incr = forced(predict, stencils, V, mf, dvl, fp)
+        # each slot's sums on its device, then added over the devices per sphere
+        force, torque = sphere_force_torque(incr, off, P * cap, dvl, fp.density, fp.dt)
+        sums = sphere_sums(jnp.concatenate([force, torque], -1).reshape(P, cap, 6), table.idx, table.valid, scene.n_spheres)
+        return vel, H, sums[:, :3], sums[:, 3:], TableMarkers(values=incr.reshape(P, cap, -1, 3) / fp.dt, idx=table.idx,
+                                                              valid=table.valid)
 
     return stage
+
+
+def table_markers(grid: Grid, kernel: str, table, pos, vel_p, omega, off):
+    """The markers of each device's spheres in the table layout (:mod:`fluidbed_jax.ib.split`):
+    their rigid-body velocities ``(P, capacity L, 3)``, the three :class:`SplitStencil` s, and which
+    marker components each device owns ``(P, capacity L, 3)``."""
+    P, cap = table.idx.shape
+    L = off.shape[-2]
+    p, v, w = table_rows(table, pos, vel_p, omega)  # (P, capacity, 3)
+    X = (p[:, :, None, :] + off).reshape(P, cap * L, 3)
+    V = (v[:, :, None, :] + jnp.cross(w[:, :, None, :], jnp.broadcast_to(off, (P, cap, L, 3)))).reshape(P, cap * L, 3)
+    stencils = split_stencils(X, jnp.repeat(table.valid, L, axis=1), grid, kernel)
+    return V, stencils, jnp.stack([st.owned for st in stencils], axis=-1)
+
+
+def to_table(marker_force, grid: Grid, kernel: str, table, pos, off) -> TableMarkers:
+    """Per-marker values ``(N L, 3)`` laid out on ``table`` for spheres at ``pos``, each marker
+    component on its owner's row."""
+    P, cap = table.idx.shape
+    L = off.shape[-2]
+    z = jnp.zeros_like(pos)
+    _, _, owned = table_markers(grid, kernel, table, pos, z, z, off)
+    (rows,) = table_rows(table, marker_force.reshape(pos.shape[0], L, 3))
+    return TableMarkers(values=jnp.where(owned.reshape(P, cap, L, 3), rows, 0), idx=table.idx, valid=table.valid)
 
 
 def make_held_ib_stage(grid: Grid, dtype, scene: IBScene, mean_flow_axes=()):

@@ -76,32 +76,65 @@ class MarkerSupport(eqx.Module):
 
 
 class SplitStencil(eqx.Module):
-    """Markers ``X`` ``(N * L, 3)`` of ``N`` spheres for the transfers on fields split over devices,
-    with the device table of :mod:`fluidbed_jax.ib.split`: each device builds the stencils of its
-    own spheres' markers only, inside the split transfer, for component ``component``."""
+    """Kernel support of the markers of each device's spheres, for the transfers on fields split over
+    devices (the device table of :mod:`fluidbed_jax.ib.split`), for component ``component``.
 
-    X: jnp.ndarray
-    idx: jnp.ndarray  # (P, capacity) sphere indices per device
-    valid: jnp.ndarray  # (P, capacity)
-    n_spheres: int = eqx.field(static=True)
-    kernel: str = eqx.field(static=True, default="roma3")
+    Every array has the device axis leading and is split over the devices: row ``k`` holds the
+    markers of the ``capacity`` spheres of device ``k``'s table, ``capacity * L`` of them, in table
+    order (the *table layout* of marker values, :func:`fluidbed_jax.ib.split.to_table`).
+
+    Attributes:
+        corner: ``(P, capacity * L, 3)`` window corners in the padded field, the split axis local
+            to the device's block.
+        interp_weight, spread_weight: per axis ``(P, capacity * L, W)`` 1-D weights.
+        owned: ``(P, capacity * L)`` whether the device's block holds the marker's window corner
+            (every marker is owned by exactly one device; a padding entry of the table by none).
+    """
+
+    corner: jnp.ndarray
+    interp_weight: tuple
+    spread_weight: tuple
+    owned: jnp.ndarray
     component: int = eqx.field(static=True, default=0)
 
     @property
     def width(self) -> int:
-        return _kernel(self.kernel)[1]
+        return self.interp_weight[0].shape[-1]
 
 
-def split_stencils(X, table, n_spheres: int, kernel: str = "roma3"):
-    """The three components' :class:`SplitStencil` s of markers ``X`` under the device table ``table``."""
+def split_stencils(X, valid, grid: Grid, kernel: str = "roma3"):
+    """The three components' :class:`SplitStencil` s of markers ``X`` ``(P, capacity * L, 3)`` in
+    the table layout, ``valid`` ``(P, capacity * L)`` (the table's valid entries, per marker); traced
+    inside a sharded step (:mod:`fluidbed_jax.layout`)."""
     _kernel(kernel)
-    return tuple(SplitStencil(X=X, idx=table.idx, valid=table.valid, n_spheres=n_spheres, kernel=kernel, component=c)
-                 for c in range(3))
+    lay = active()
+    a, P = lay.axis, lay.devices
+    W = _kernel(kernel)[1]
+    blocks = tuple(_blocks(n[a], P, W) for n in _padded_shapes(grid, W))
+
+    def local(X, valid):
+        k = lax.axis_index(MESH_AXIS)
+        out = []
+        for c in range(3):
+            st = component_stencil(X[0], grid, kernel, c)
+            lc = st.corner[:, a] - k * blocks[c]
+            owned = (lc >= 0) & (lc < blocks[c]) & valid[0]
+            corner = st.corner.at[:, a].set(jnp.clip(lc, 0, blocks[c] - 1))
+            out.append((corner[None], tuple(w[None] for w in st.interp_weight), tuple(w[None] for w in st.spread_weight),
+                        owned[None]))
+        return tuple(out)
+
+    dev = PartitionSpec(MESH_AXIS)
+    parts = jax.shard_map(local, mesh=lay.mesh, in_specs=(dev, dev), out_specs=dev)(X, valid)
+    # computed once, as make_stencils: the passes' transfers and the force sums read them
+    out = tuple(SplitStencil(corner=p[0], interp_weight=p[1], spread_weight=p[2], owned=p[3], component=c)
+                for c, p in enumerate(parts))
+    return materialised(out, guard(out[0]))
 
 
 def guard(st) -> jnp.ndarray:
     """A value that is always true and depends on the stencil (for :func:`fluidbed_jax._fusion.materialised`)."""
-    return (st.idx[0, 0] if isinstance(st, SplitStencil) else st.corner[0, 0]) >= 0
+    return st.corner[0, 0] >= 0 if isinstance(st, Stencil) else st.corner[0, 0, 0] >= 0
 
 
 TRANSFERS = ("xla", "host")
@@ -259,7 +292,7 @@ def interpolate(field, st: Stencil, grid: Grid):
     padded = _pad(field, grid, W, st.component)
     lay = active()
     if isinstance(st, SplitStencil):
-        return _interpolate_selected(padded, st, lay, grid)
+        return _interpolate_selected(padded, st, lay)
     if lay is not None:
         return _interpolate_split(padded, st, lay)
     return _weighted_windows(padded, st.corner, st.interp_weight, W)
@@ -292,7 +325,7 @@ def spread(values, st: Stencil, grid: Grid, shape):
     pshape = tuple(n + lo + hi for n, (lo, hi) in zip(shape, _pad_widths(grid, W)))
     lay = active()
     if isinstance(st, SplitStencil):
-        return _unpad(_spread_selected(values, st, pshape, lay, grid), grid, W, shape, st.component)
+        return _unpad(_spread_selected(values, st, pshape, lay), grid, W, shape, st.component)
     upd = _outer(st.spread_weight) * values[:, None, None, None]
     if lay is not None:
         out = _spread_split(upd, st.corner, pshape, lay)
@@ -349,7 +382,7 @@ def spread_all(values, stencils, grid: Grid):
         st = stencils[0]
         out = _host_transfers(grid, st)[1](values, st.X)
         return tuple(_unpad(out[c], grid, st.width, grid.component_shape(c), c) for c in range(3))
-    return tuple(spread(values[:, c], stencils[c], grid, grid.component_shape(c)) for c in range(3))
+    return tuple(spread(values[..., c], stencils[c], grid, grid.component_shape(c)) for c in range(3))
 
 
 # Transfers on fields split over devices (fluidbed_jax.sharding). The padded field is cut into P
@@ -413,60 +446,47 @@ def _spread_split(upd, corner, pshape, lay):
     return lax.slice_in_dim(out, 0, pshape[a], axis=a)
 
 
-# The same with the spheres split (fluidbed_jax.ib.split): each device takes its row of the device
-# table, gathers those spheres' markers, builds their stencils, and works on them alone. Results go
-# back to the whole marker array by sphere index; a marker outside the device's block, or a padding
-# entry of the table, contributes zero.
+# The same with the spheres split (fluidbed_jax.ib.split): the marker values are in the table layout
+# (P, capacity * L), split over the devices, and each device works on its own row alone: it
+# interpolates the markers whose window corner its block holds, spreads them into its block and halo,
+# and leaves zero for the others. No marker value crosses a device: a marker's window lies in the
+# owner's block and halo, and the forcing passes need its value on the owner only.
 
 
-def _local_stencil(X, idx, valid, st: SplitStencil, grid: Grid, a: int, B: int):
-    """Device ``k``'s stencil of its spheres' markers, corners local to its block, and which of them
-    it holds."""
-    L = X.shape[0] // st.n_spheres
-    rows = idx[0]
-    Xs = X.reshape(st.n_spheres, L, 3)[rows].reshape(-1, 3)
-    loc = component_stencil(Xs, grid, st.kernel, st.component)
-    lc = loc.corner[:, a] - lax.axis_index(MESH_AXIS) * B
-    mine = (lc >= 0) & (lc < B) & jnp.repeat(valid[0], L)
-    return rows, L, loc.corner.at[:, a].set(jnp.clip(lc, 0, B - 1)), loc, mine
-
-
-def _interpolate_selected(padded, st: SplitStencil, lay, grid: Grid):
+def _interpolate_selected(padded, st: SplitStencil, lay):
     a, P, W = lay.axis, lay.devices, st.width
     B = _blocks(padded.shape[a], P, W)
     widths = [(0, 0)] * 3
     widths[a] = (0, P * B - padded.shape[a])
     padded = jnp.pad(padded, widths)
 
-    def local(block, X, idx, valid):
+    def local(block, corner, owned, *weights):
         nxt = lax.ppermute(lax.slice_in_dim(block, 0, W - 1, axis=a), MESH_AXIS, [(i + 1, i) for i in range(P - 1)])
         ext = jnp.concatenate([block, nxt], axis=a)
-        rows, L, corner, loc, mine = _local_stencil(X, idx, valid, st, grid, a, B)
-        vals = jnp.where(mine, _weighted_windows(ext, corner, loc.interp_weight, W), 0)
-        out = jnp.zeros((st.n_spheres, L), vals.dtype).at[rows].add(vals.reshape(-1, L))
-        return lax.psum(out.reshape(-1), MESH_AXIS)
+        vals = _weighted_windows(ext, corner[0], tuple(w[0] for w in weights), W)
+        return jnp.where(owned[0], vals, 0)[None]
 
     split = PartitionSpec(*([None] * a), MESH_AXIS)
-    dev, rep = PartitionSpec(MESH_AXIS), PartitionSpec()
-    return jax.shard_map(local, mesh=lay.mesh, in_specs=(split, rep, dev, dev), out_specs=rep)(padded, st.X, st.idx, st.valid)
+    dev = PartitionSpec(MESH_AXIS)
+    return jax.shard_map(local, mesh=lay.mesh, in_specs=(split, dev, dev) + (dev,) * 3, out_specs=dev)(
+        padded, st.corner, st.owned, *st.interp_weight)
 
 
-def _spread_selected(values, st: SplitStencil, pshape, lay, grid: Grid):
+def _spread_selected(values, st: SplitStencil, pshape, lay):
     a, P, W = lay.axis, lay.devices, st.width
     B = _blocks(pshape[a], P, W)
     ext_shape = list(pshape)
     ext_shape[a] = B + W - 1
 
-    def local(values, X, idx, valid):
-        rows, L, corner, loc, mine = _local_stencil(X, idx, valid, st, grid, a, B)
-        vs = values.reshape(st.n_spheres, L)[rows].reshape(-1)
-        upd = _outer(loc.spread_weight) * jnp.where(mine, vs, 0)[:, None, None, None]
-        ext = lax.scatter_add(jnp.zeros(ext_shape, values.dtype), corner, upd, SCATTER_DIMS)
+    def local(values, corner, owned, *weights):
+        upd = _outer(tuple(w[0] for w in weights)) * jnp.where(owned[0], values[0], 0)[:, None, None, None]
+        ext = lax.scatter_add(jnp.zeros(ext_shape, values.dtype), corner[0], upd, SCATTER_DIMS)
         block = lax.slice_in_dim(ext, 0, B, axis=a)
         halo = lax.ppermute(lax.slice_in_dim(ext, B, B + W - 1, axis=a), MESH_AXIS, [(i, i + 1) for i in range(P - 1)])
         return lax.dynamic_update_slice_in_dim(block, lax.slice_in_dim(block, 0, W - 1, axis=a) + halo, 0, axis=a)
 
     split = PartitionSpec(*([None] * a), MESH_AXIS)
-    dev, rep = PartitionSpec(MESH_AXIS), PartitionSpec()
-    out = jax.shard_map(local, mesh=lay.mesh, in_specs=(rep, rep, dev, dev), out_specs=split)(values, st.X, st.idx, st.valid)
+    dev = PartitionSpec(MESH_AXIS)
+    out = jax.shard_map(local, mesh=lay.mesh, in_specs=(dev, dev, dev) + (dev,) * 3, out_specs=split)(
+        values, st.corner, st.owned, *st.spread_weight)
     return lax.slice_in_dim(out, 0, pshape[a], axis=a)
