@@ -167,12 +167,13 @@ def _sphere_bytes(rec):
 def _row_permutes(rec, split4):
     """The collective permutes of the neighbours' table rows at P = 4 (:func:`fluidbed_jax.ib.split.regather`):
     their bytes a device receives per step, and that per slot of its table. Found by their sizes: a
-    row of ``capacity x L x 3`` float32 marker forces, ``capacity`` int32 sphere indices and
-    ``capacity`` valid flags."""
+    row of ``capacity x L x 3`` marker forces (the run's precision), ``capacity`` int32 sphere
+    indices and ``capacity`` valid flags."""
     cap, L = {r["devices"]: r for r in rec["split"]}[4]["capacity"], rec["markers_per_sphere"]
-    sizes = (cap * L * 3 * 4, cap * 4, cap)
+    real = 8 if rec["precision"] == "float64" else 4
+    sizes = (cap * L * 3 * real, cap * 4, cap)
     found = [b for b in split4["collective-permute"]["sizes"] if b in sizes]
-    if cap * L * 3 * 4 not in found:
+    if sizes[0] not in found:
         raise SystemExit(f"no collective permute of a table row ({sizes[0]} bytes) in the measured step: rerun measure")
     return float(sum(found)), float(sum(found)) / cap
 

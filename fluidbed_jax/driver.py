@@ -37,7 +37,8 @@ def rollout(step: Callable, n: int, observe: Callable | None = None):
     Args:
         step: pure ``(state, params) -> state``.
         n: steps per call (static: a different ``n`` is a different compiled function).
-        observe: optional pure ``state -> pytree`` evaluated after every step; its results are
+        observe: optional pure ``state -> pytree`` evaluated after every step (on the scan's
+            carry: for a step of :func:`carried_state`, the converted state); its results are
             stacked along a new leading axis of length ``n``. ``None``: observations are ``None``.
 
     Returns:

@@ -155,19 +155,20 @@ REGATHER = textwrap.dedent(
     jax.config.update("jax_enable_x64", True)
     from fluidbed_jax.grid import Grid
     from fluidbed_jax.ib.markers import fibonacci_sphere
-    from fluidbed_jax.ib.split import device_table, from_table, regather
+    from fluidbed_jax.ib.split import device_table, from_table, owning_devices, regather
     from fluidbed_jax.ib.step import table_markers, to_table
     from fluidbed_jax.layout import Layout, tracing
     from fluidbed_jax.sharding import device_mesh
 
-    devices, periodic = int(sys.argv[1]), sys.argv[2] == "1"
+    devices, periodic, cells = int(sys.argv[1]), sys.argv[2] == "1", int(sys.argv[3])
     kind = "periodic" if periodic else "wall"
-    grid = Grid((36, 8, 8), (9e-3, 2e-3, 2e-3), ((kind, kind), ("wall", "wall"), ("inflow", "outflow")))
     R, n, L, h = 0.5e-3, 10, 60, 0.25e-3
+    Lx = cells * h
+    grid = Grid((cells, 8, 8), (Lx, 2e-3, 2e-3), ((kind, kind), ("wall", "wall"), ("inflow", "outflow")))
     rng = np.random.default_rng(devices)
-    pos0 = rng.uniform([R, R, R], [9e-3 - R, 2e-3 - R, 2e-3 - R], (n, 3))
+    pos0 = rng.uniform([R, R, R], [Lx - R, 2e-3 - R, 2e-3 - R], (n, 3))
     if periodic:
-        pos0[0, 0] = 9e-3 - 0.3 * h  # a sphere whose markers wrap across the periodic boundary
+        pos0[:2, 0] = [Lx - 0.3 * h, 0.1 * h]  # spheres whose markers wrap across the periodic boundary
     off = jnp.asarray(0.9 * R * fibonacci_sphere(L))
     mf = jnp.asarray(rng.standard_normal((n * L, 3)))
     # every sphere moves 0.7 h along the split axis: the corners of many markers change block
@@ -183,7 +184,7 @@ REGATHER = textwrap.dedent(
             z = jnp.zeros_like(pos1)
             _, _, own1 = table_markers(grid, "roma3", t1, pos1, z, z, off)
             _, _, own0 = table_markers(grid, "roma3", t0, pos0, z, z, off)
-            got = regather(old, t1, n, periodic).reshape(own1.shape)
+            got = regather(old, t1, n, owning_devices(grid, 0, devices, "roma3")).reshape(own1.shape)
             (rows,) = jax.vmap(lambda i: (mf.reshape(n, L, 3)[i].reshape(-1, 3),))(t1.idx)
             want = jnp.where(own1, rows, 0)
             # per marker component, the device that owns it before and after
@@ -201,14 +202,16 @@ REGATHER = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("devices, periodic", [(3, False), (3, True), (2, True)])
-def test_carried_marker_forces_follow_their_owner_to_the_next_table(devices, periodic):
+@pytest.mark.parametrize("devices, periodic, cells", [(3, False, 36), (3, True, 36), (2, True, 36), (8, True, 32)])
+def test_carried_marker_forces_follow_their_owner_to_the_next_table(devices, periodic, cells):
     """The last step's marker forces, laid out on the device tables of spheres that have moved 0.7 h
     along the split axis (so that many markers change owner), are regathered from the device and its
     neighbours exactly (each value taken from the one row that held it), and come back per marker
-    unchanged (``from_table``); every marker component has exactly one owner."""
+    unchanged (``from_table``); every marker component has exactly one owner. On 8 devices along 32
+    periodic cells the corners (in ``[0, 32)``) are owned by devices 0-6 only (blocks of 5 of the 34
+    padded points), and the wrap joins device 6 to device 0."""
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}", JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, "-c", REGATHER, str(devices), "1" if periodic else "0"], env=env,
+    res = subprocess.run([sys.executable, "-c", REGATHER, str(devices), "1" if periodic else "0", str(cells)], env=env,
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])

@@ -57,7 +57,8 @@ def direct_forcing(vel, stencils, target, iterations: int, vol_ratio, grid: Grid
         iterations: forcing passes (1 = Uhlmann's direct forcing; > 1 multidirect).
         vol_ratio: ``dV_l / h^3``.
     Returns:
-        the forced velocity and ``(M, 3)`` the summed velocity increments ``dt F_l`` (m/s).
+        the forced velocity and the summed velocity increments ``dt F_l`` (m/s), shaped as
+        ``target`` (in the table layout zero where a device does not own the marker component).
     """
     if isinstance(stencils[0], MarkerSupport):
         # the three components at once, in one host loop each way (the components do not interact

@@ -23,11 +23,16 @@ owners, and the results are those of the unsplit kernels.
 The carried scheme keeps the last step's marker forces (:class:`TableMarkers`). As the spheres
 move, a marker's owner can change, but only to a neighbouring block (a marker moves far less than a
 block in a step), and the old owner's table held the sphere. So :func:`regather` lays the last
-step's forces out on the new table from the device's own row and its two neighbours' rows (two
-collective permutes of ``capacity x L x 3`` values, matched by an ``N``-long map from sphere index
-to slot), and each marker's value comes from the one row that held it. Between chunks of a run the
-forces are kept per marker, ``(N L, 3)`` (:func:`from_table`, one reduction per chunk), so that
-checkpoints, a grown capacity and a restart on another device count see the same state.
+step's forces out on the new table from the device's own row and its two neighbours' rows (the
+rows' values, ``capacity x L x 3``, sphere indices and valid flags, each by a collective permute
+from either side, matched by an ``N``-long map from sphere index to slot), and each marker's value
+comes from the one row that held it. Along a periodic split axis the window corners wrap into the
+``n`` points of the axis while the blocks cover its padded length, so the devices that own corners
+may be fewer than ``P``: they form the ring, the last of them next to device 0
+(:func:`owning_devices`). Between chunks of a run the forces are kept per marker, ``(N L, 3)``
+(:func:`from_table`: one reduction per chunk of a run's scan, :func:`fluidbed_jax.driver.rollout`;
+a step called on its own converts both ways), so that checkpoints, a grown capacity and a restart
+on another device count see the same state.
 
 ``capacity`` is static (it sizes the compiled arrays). A device whose spheres exceed it sets the
 particle state's ``device_spheres`` overflow bit (:data:`fluidbed_jax.particles.state.OVERFLOW_BITS`),
@@ -160,14 +165,29 @@ def table_rows(table: Table, *arrays):
                          out_specs=(_dev(),) * len(arrays))(table.idx, *arrays)
 
 
-def _neighbour_perms(P: int, periodic: bool):
+def owning_devices(grid: Grid, axis: int, devices: int, kernel: str) -> int | None:
+    """How many devices can own a marker's window corner along a periodic split axis (the corners
+    wrap into ``[0, n)``, the blocks of :func:`marker_block` cover the padded ``n + W - 1``), or
+    ``None`` along a bounded one (every device has its neighbours in a line)."""
+    if not grid.periodic(axis):
+        return None
+    W = _kernel(kernel)[1]
+    owners = {(grid.component_shape(c)[axis] - 1) // marker_block(grid, c, axis, devices, W) + 1 for c in range(3)}
+    assert len(owners) == 1, owners  # a periodic axis has as many faces as cells: one block size
+    return owners.pop()
+
+
+def _neighbour_perms(P: int, ring: int | None):
     """The collective permutes that bring each device its lower and upper neighbours' rows: along a
-    bounded axis the end devices have one neighbour; along a periodic one the blocks wrap (with two
-    devices the lower and upper neighbour are the same device, fetched once)."""
-    if periodic:
-        perms = [[(i, (i + 1) % P) for i in range(P)], [((i + 1) % P, i) for i in range(P)]]
-        return perms[:1] if P == 2 else perms
-    return [[(i, i + 1) for i in range(P - 1)], [(i + 1, i) for i in range(P - 1)]]
+    bounded axis (``ring`` None) the end devices have one neighbour; along a periodic one the
+    ``ring`` devices that own corners wrap, the last next to device 0 (with two, the lower and upper
+    neighbour are the same device, fetched once; with one, none)."""
+    if ring is None:
+        return [[(i, i + 1) for i in range(P - 1)], [(i + 1, i) for i in range(P - 1)]]
+    if ring == 1:
+        return []
+    perms = [[(i, (i + 1) % ring) for i in range(ring)], [((i + 1) % ring, i) for i in range(ring)]]
+    return perms[:1] if ring == 2 else perms
 
 
 def _slots(idx, valid, n: int):
@@ -176,15 +196,16 @@ def _slots(idx, valid, n: int):
     return jnp.full((n + 1,), -1, jnp.int32).at[jnp.where(valid, idx, n)].set(jnp.arange(cap, dtype=jnp.int32))[:n]
 
 
-def regather(old: TableMarkers, table: Table, n_spheres: int, periodic: bool):
+def regather(old: TableMarkers, table: Table, n_spheres: int, ring: int | None):
     """The marker values of ``old`` (laid out on the last step's table) on ``table``'s slots:
     ``(P, capacity, L, 3)``, each marker's value taken from the one row of the device or its
-    neighbours that holds it (module docstring). A sphere new to the neighbourhood reads zero."""
+    neighbours that holds it (module docstring; ``ring``: :func:`owning_devices`). A sphere that
+    none of them held reads zero (where it has markers, the device does not own them)."""
     lay = active()
 
     def local(vals, oidx, ovalid, nidx, nvalid):
         sources = [(vals, oidx, ovalid)]
-        for perm in _neighbour_perms(lay.devices, periodic):
+        for perm in _neighbour_perms(lay.devices, ring):
             sources.append(tuple(lax.ppermute(x, MESH_AXIS, perm) for x in (vals, oidx, ovalid)))
         out = jnp.zeros(vals.shape[1:], vals.dtype)
         for v, i, ok in sources:

@@ -28,7 +28,7 @@ from ..grid import Grid
 from .forcing import direct_forcing, marker_kinematics, marker_offsets, sphere_force_torque
 from .markers import MarkerLayout
 from ..layout import active
-from .split import TableMarkers, regather, sphere_sums, table_rows
+from .split import TableMarkers, owning_devices, regather, sphere_sums, table_rows
 from .transfer import TRANSFERS, make_stencils, resolve_transfer, split_stencils, spread_all
 
 MOTIONS = ("fixed", "prescribed")
@@ -131,7 +131,9 @@ def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
 
     ``stencils``: precomputed (fixed spheres), or ``None`` to build them from the markers;
     ``table``: with the fields split over devices, the spheres each device works on
-    (:func:`fluidbed_jax.ib.split.device_table`), or ``None`` (every device every sphere).
+    (:func:`fluidbed_jax.ib.split.device_table`), or ``None`` (every device every sphere). With a
+    table, ``marker_force`` is given and returned on the device tables
+    (:class:`fluidbed_jax.ib.split.TableMarkers`: the last step's, and this step's on ``table``).
     """
     h = uniform_spacing(grid)
     carried = scene.scheme == "carried"
@@ -167,7 +169,9 @@ def make_ib_stage(grid: Grid, dtype, scene: IBScene, hold=None):
         V, stencils, owned = table_markers(grid, scene.kernel, table, pos, vel_p, omega, off)
         mf = None
         if carried:
-            mf = jnp.where(owned, regather(marker_force, table, scene.n_spheres, grid.periodic(active().axis)).reshape(V.shape), 0)
+            lay = active()
+            ring = owning_devices(grid, lay.axis, lay.devices, scene.kernel)
+            mf = jnp.where(owned, regather(marker_force, table, scene.n_spheres, ring).reshape(V.shape), 0)
         vel, H, incr = forced(predict, stencils, V, mf, dvl, fp)
         # each slot's sums on its device, then added over the devices per sphere
         force, torque = sphere_force_torque(incr, off, P * cap, dvl, fp.density, fp.dt)
