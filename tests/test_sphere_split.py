@@ -9,6 +9,7 @@ slow one runs a bed on two virtual devices with a capacity below the sphere coun
 device, and an overflowing capacity through the driver's reallocation.
 """
 
+import copy
 import json
 import os
 import subprocess
@@ -135,9 +136,14 @@ TOL = 1e-11
 
 
 @pytest.mark.slow
-def test_bed_with_spheres_split_equals_one_device():
+@pytest.mark.parametrize("x_bc", ["wall", "periodic"])
+def test_bed_with_spheres_split_equals_one_device(x_bc):
+    """Walls on the split axis x, and x periodic (the carried forces' ring wraps: spheres near
+    x = 0 and x = L have markers on both ends)."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
-    res = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(BED), "5"], env=env, capture_output=True, text=True,
+    bed = copy.deepcopy(BED)
+    bed["boundary"].update(x_lo=x_bc, x_hi=x_bc)
+    res = subprocess.run([sys.executable, "-c", SCRIPT, json.dumps(bed), "5"], env=env, capture_output=True, text=True,
                          timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
