@@ -7,8 +7,9 @@ inside a wall-clock budget: one prepared script for a lent device (15 minutes of
 
 ``--schemes``: the forcing each run and each part is timed with, side by side from the same start:
 ``config`` the config's own (the carried default), ``paper`` the paper's Uhlmann (2005) direct
-forcing (``ib.scheme = "direct"``, one pass, markers on the surface: ``ib.retraction = 0``). With
-two, the run budget of items 2-4 is split evenly between them.
+forcing (``ib.scheme = "direct"``, one pass, markers on the surface: ``ib.retraction = 0``) at the
+paper's dt = 1e-5 s (collision substeps of 1e-6 s, contacts of 1e-5 s, as the config's). With two,
+the run budget of items 2-4 is split evenly between them.
 
 1. ``fluidbed plan``-style facts (cells, markers, memory) and the device JAX sees;
 1b. the bed step's parts for each ``--parts`` config (``benchmarks/bed_step.py``'s ``time_parts``:
@@ -38,7 +39,8 @@ import json
 import time
 from pathlib import Path
 
-SCHEMES = {"config": {}, "paper": {"ib.scheme": "direct", "ib.iterations": 1, "ib.retraction": 0.0}}
+SCHEMES = {"config": {}, "paper": {"ib.scheme": "direct", "ib.iterations": 1, "ib.retraction": 0.0,
+                                   "run.dt": 1e-5, "collisions.substeps": 10, "collisions.contact_substeps": 10}}
 """Config overrides of each ``--schemes`` value: the config's own forcing, and the paper's."""
 
 
