@@ -1,6 +1,6 @@
 """``fluidbed`` command line: a thin layer over :mod:`fluidbed_jax.api`.
 
-    fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress] [--set KEY=VALUE ...]
+    fluidbed run CONFIG [--out PATH] [--restart PATH] [--overwrite] [--no-progress] [--log] [--set KEY=VALUE ...]
     fluidbed plan CONFIG
     fluidbed sensitivity CONFIG --objective NAME [--window T0 T1] --wrt KEY [--wrt KEY ...] [--steps N]
                          [--mode reverse|forward] [--segment S] [--checkpointing segments|recursive|store]
@@ -53,7 +53,8 @@ def _cmd_run(args) -> int:
             n = distributed.process_count()
             if cfg.run.processes not in (1, n):
                 raise ConfigError(f"run.processes = {cfg.run.processes}, but {n} processes were started")
-        res = run(cfg, out=args.out, restart=args.restart, overwrite=args.overwrite, progress=not args.no_progress)
+        log = sys.stderr if args.log and distributed.is_main() else None
+        res = run(cfg, out=args.out, restart=args.restart, overwrite=args.overwrite, progress=not args.no_progress, log=log)
     except (ConfigError, RunFileError) as exc:
         return _fail(str(exc))
     except SimulationError as exc:
@@ -496,6 +497,8 @@ def build_parser():
     r.add_argument("--restart", default=None, help="continue from this run file's checkpoint")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     r.add_argument("--no-progress", action="store_true")
+    r.add_argument("--log", action="store_true",
+                   help="one line per snapshot on stderr: step, simulated time, wall seconds per step, CFL (for runs in the background)")
     r.add_argument("--distributed", action="store_true",
                    help="one of several processes started by a cluster launcher (srun, mpirun): join them with "
                         "jax.distributed, which reads the launcher's environment")

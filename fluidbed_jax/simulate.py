@@ -233,6 +233,29 @@ class _Progress:
             self.bar.close()
 
 
+class _Log:
+    """One line per snapshot chunk (and at the last step) on ``stream``: the step, the simulated time,
+    the wall seconds per step over the chunks since the last line (the first line's include the
+    compile, and say so) and, with gas, the CFL number and max|u|."""
+
+    def __init__(self, stream, total: int, every: int):
+        self.stream, self.total, self.every = stream, total, every
+        self.steps, self.seconds, self.first = 0, 0.0, True
+
+    def chunk(self, index: int, state, n: int, seconds: float, diags: dict):
+        if self.stream is None:
+            return
+        self.steps += n
+        self.seconds += seconds
+        step, t = int(clock(state)[1]), float(clock(state)[0])
+        if index % self.every and step < self.total:
+            return
+        rate = f"{self.seconds / self.steps:.4g} s per step over {self.steps} steps" + (" (incl. compile)" if self.first else "")
+        gas = f", CFL {diags['cfl']:.3f}, max|u| {diags['max_velocity']:.3g} m/s" if "cfl" in diags else ""
+        print(f"fluidbed: step {step} of {self.total} (t = {t:.6g} s): {rate}{gas}", file=self.stream, flush=True)
+        self.steps, self.seconds, self.first = 0, 0.0, False
+
+
 def default_output(cfg: Config) -> Path:
     return Path(cfg.run.output) if cfg.run.output else Path("runs") / f"{cfg.run.name}.h5"
 
@@ -342,6 +365,7 @@ def run(
     overwrite: bool = False,
     progress: bool = False,
     params=None,
+    log=None,
 ) -> dict:
     """Run a config to its output file.
 
@@ -352,6 +376,8 @@ def run(
         overwrite: replace an existing output (never done silently).
         progress: show a progress bar on stderr.
         params: optional :class:`FluidParams` to use instead of the config's (sweeps, gradients).
+        log: a text stream that gets one line per snapshot (:class:`_Log`: step, simulated time,
+            wall seconds per step since the last line, CFL), for runs in the background.
     Returns:
         summary dict: ``path``, ``steps``, ``wall_s``, ``compile_s``, ``steps_per_s``, final diagnostics.
     """
@@ -363,6 +389,7 @@ def run(
     if restart is None:
         recorder.record(scene, state, 0, total == 0, diags)
     bar = _Progress(total, start_step, progress)
+    logger = _Log(log, total, cfg.run.snapshot_every)
     t0 = _time.perf_counter()
     compile_s, chunk_index, redo = None, start_step // cfg.run.chunk, 0
     try:
@@ -386,6 +413,7 @@ def run(
             chunk_index += 1
             recorder.record(scene, state, chunk_index, int(clock(state)[1]) >= total, diags)
             bar.update(n, diags)
+            logger.chunk(chunk_index, state, n, seconds, diags)
     finally:
         bar.close()
     wall = _time.perf_counter() - t0

@@ -204,9 +204,16 @@ def test_cli_run_plan_validate(tmp_path, capsys):
     with fb.open_run(tmp_path / "c.h5") as ds:
         assert (ds["diag_step"].values.tolist(), ds["step"].values.tolist()) == first and first[0][-1] == 40
     # --set overrides a key of the config for this run (one value per key)
-    assert main(["run", str(cfgfile), "--set", "run.steps=20", "--set", "domain.cells=[8, 6, 16]", "--out",
-                 str(tmp_path / "s.h5"), "--no-progress"]) == 0
-    assert "20 steps" in capsys.readouterr().out
+    assert main(["run", str(cfgfile), "--set", "run.steps=30", "--set", "domain.cells=[8, 6, 16]", "--out",
+                 str(tmp_path / "s.h5"), "--no-progress", "--log"]) == 0
+    out, err = capsys.readouterr()
+    assert "30 steps" in out
+    # --log: a line at each snapshot chunk (every 2 chunks of 10 steps) and at the last step, each
+    # with the wall time per step over the steps since the line before; the first counts the compile
+    lines = [ln for ln in err.splitlines() if ln.startswith("fluidbed: step")]
+    assert [ln.split()[2] for ln in lines] == ["20", "30"], err
+    assert "over 20 steps (incl. compile), CFL" in lines[0] and "over 10 steps, CFL" in lines[1]
+    assert "(t = 0.003 s)" in lines[1]
     for bad in ("nope.key=1", "run.steps=20,40", "run.steps=many", "run.steps", "domain.cells=[8,6]"):
         assert main(["run", str(cfgfile), "--set", bad, "--out", str(tmp_path / "t.h5"), "--no-progress"]) == 2
     assert not (tmp_path / "t.h5").exists()
