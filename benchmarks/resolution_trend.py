@@ -12,8 +12,8 @@ units of the two standard errors combined, ``z = |q_f - q_c| / sqrt(se_f^2 + se_
 
 A quantity is called converged at the finest resolution when its last change is within two
 combined standard errors (``z <= 2``: no change the runs' length can resolve) and, with three or
-more resolutions, not larger than the change before it (the changes are not growing). It is
-"changing" otherwise. Quantities without a standard error (the period, the rms) are listed without
+more resolutions, either the change before it was within two as well or the last is not larger
+than it (a resolved change that is not growing). It is "changing" otherwise. Quantities without a standard error (the period, the rms) are listed without
 a verdict. Every standard error is that of a correlated time series' mean (``fluidbed analyze``:
 overlapping batch means), and the runs are independent, so two runs' errors add in quadrature.
 """
@@ -68,7 +68,8 @@ def verdict(changes: list) -> str:
         return "n/a"
     if last["z"] > Z_CONVERGED:
         return "changing"
-    if len(changes) > 1 and changes[-2] is not None and abs(last["delta"]) > abs(changes[-2]["delta"]):
+    before = changes[-2] if len(changes) > 1 else None
+    if before is not None and before.get("z", math.inf) > Z_CONVERGED and abs(last["delta"]) > abs(before["delta"]):
         return "changing"
     return "converged"
 

@@ -236,17 +236,21 @@ class _Progress:
 class _Log:
     """One line per snapshot chunk (and at the last step) on ``stream``: the step, the simulated time,
     the wall seconds per step over the chunks since the last line (the first line's include the
-    compile, and say so) and, with gas, the CFL number and max|u|."""
+    compile, and say so; chunks redone with larger capacities count to the steps they redid) and,
+    with gas, the CFL number and max|u|."""
 
     def __init__(self, stream, total: int, every: int):
         self.stream, self.total, self.every = stream, total, every
         self.steps, self.seconds, self.first = 0, 0.0, True
 
-    def chunk(self, index: int, state, n: int, seconds: float, diags: dict):
+    def spent(self, seconds: float):
+        """A chunk call's seconds, kept or redone."""
+        self.seconds += seconds
+
+    def chunk(self, index: int, state, n: int, diags: dict):
         if self.stream is None:
             return
         self.steps += n
-        self.seconds += seconds
         step, t = int(clock(state)[1]), float(clock(state)[0])
         if index % self.every and step < self.total:
             return
@@ -398,6 +402,7 @@ def run(
             state = _reset_max_overlap(scene, state)
             chunk, seconds = _run_chunk(scene, state, params, n, redo)
             compile_s = seconds if compile_s is None else compile_s  # first call: compile + run (reported apart)
+            logger.spent(seconds)
             verdict = guards.judge(chunk)
             if verdict.action == "redo":
                 if progress:
@@ -413,7 +418,7 @@ def run(
             chunk_index += 1
             recorder.record(scene, state, chunk_index, int(clock(state)[1]) >= total, diags)
             bar.update(n, diags)
-            logger.chunk(chunk_index, state, n, seconds, diags)
+            logger.chunk(chunk_index, state, n, diags)
     finally:
         bar.close()
     wall = _time.perf_counter() - t0
