@@ -303,7 +303,12 @@ def plan_dict(cfg) -> dict:
         plan["collision_substeps_per_step"] = cfg.collisions.substeps
         plan["contact_duration_s"] = cfg.collisions.contact_substeps * cfg.run.dt / cfg.collisions.substeps
         if pt.init == "packed":
-            plan["initial_packing"] = "settled under gravity without fluid (cached .npy, made on first run)"
+            from .scene import cached_packing, packing_path
+
+            where = packing_path(cfg)
+            plan["initial_packing"] = (f"read from {where} (settled by this config's protocol)"
+                                       if cached_packing(cfg) is not None else
+                                       f"settled under gravity without fluid on the first run, cached in {where}")
     plan.update({
         "state_memory_MB": state_bytes / 1e6,
         "peak_memory_estimate_MB": peak / 1e6,

@@ -205,32 +205,47 @@ def packing_protocol(cfg: Config) -> dict:
             "restitution": pt.packing_restitution, "friction": pt.packing_friction, "dtype": "float64"}
 
 
+def cached_packing(cfg: Config) -> np.ndarray | None:
+    """The packing cached at :func:`packing_path` if its protocol file matches this config's, else None.
+
+    Raises ConfigError for a user's ``positions_file`` without a protocol file: settling anew would
+    overwrite it."""
+    path = packing_path(cfg)
+    meta_path = path.with_suffix(".json")
+    pt = cfg.particles
+    if not path.is_file():
+        return None
+    x = np.load(path)
+    try:
+        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else None
+    except (OSError, ValueError):
+        meta = None
+    # a cache without its protocol file was written by the default protocol (friction 0.1, e 0.5)
+    legacy = meta is None and pt.packing_friction == 0.1 and pt.packing_restitution == 0.5
+    if x.shape == (pt.count, 3) and (legacy or meta == packing_protocol(cfg)):
+        return x
+    if meta is None and pt.positions_file:  # a file of the user's, not a cache of ours: never overwritten
+        raise ConfigError(
+            f"particles.positions_file = {pt.positions_file!r} exists without the packing protocol file "
+            f"{str(meta_path)!r}: with particles.init = 'packed' it would be settled anew and overwritten. "
+            "Use particles.init = 'file' to start from it, or leave positions_file empty to cache the "
+            "packing beside the run's output")
+    return None
+
+
 def packed_positions(cfg: Config) -> np.ndarray:
     """A packed bed settled under gravity in the config's box (granular only, always in float64, with
     ``particles.packing_restitution`` and ``packing_friction``), cached in a .npy file with its
     protocol beside it (``.json``); a cache made by another protocol is settled anew and replaced."""
     from .particles import settle_packing
 
+    x = cached_packing(cfg)
+    if x is not None:
+        return x
     path = packing_path(cfg)
     meta_path = path.with_suffix(".json")
     pt = cfg.particles
     protocol = packing_protocol(cfg)
-    if path.is_file():
-        x = np.load(path)
-        try:
-            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else None
-        except (OSError, ValueError):
-            meta = None
-        # a cache without its protocol file was written by the default protocol (friction 0.1, e 0.5)
-        legacy = meta is None and pt.packing_friction == 0.1 and pt.packing_restitution == 0.5
-        if x.shape == (pt.count, 3) and (legacy or meta == protocol):
-            return x
-        if meta is None and pt.positions_file:  # a file of the user's, not a cache of ours: never overwritten
-            raise ConfigError(
-                f"particles.positions_file = {pt.positions_file!r} exists without the packing protocol file "
-                f"{str(meta_path)!r}: with particles.init = 'packed' it would be settled anew and overwritten. "
-                "Use particles.init = 'file' to start from it, or leave positions_file empty to cache the "
-                "packing beside the run's output")
     faces = faces_from_bc(cfg.bc)
     faces = tuple((("wall", "wall") if f[1] == "open" else f) for f in faces)  # a lid for settling
     # the loose lattice the spheres fall from may need more height than the box has: settle in a

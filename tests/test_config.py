@@ -183,14 +183,18 @@ def test_replace_dotted_keys_revalidates():
 
 
 @pytest.mark.parametrize("path", sorted(str(p) for p in (Path(__file__).parent.parent / "configs").glob("*.toml")))
-def test_shipped_configs_load_and_plan(path, capsys):
+def test_shipped_configs_load_and_plan(path, capsys, monkeypatch):
     """Every config in configs/ passes validation and plans (cells, CFL, memory) through the CLI,
-    with the stated time step inside the configured CFL limit."""
+    with the stated time step inside the configured CFL limit; a packing kept in configs/ was
+    settled by the protocol of each config that names it, so the run reads it instead of settling anew."""
     from fluidbed_jax.cli import main
 
+    monkeypatch.chdir(Path(__file__).parent.parent)  # the configs' relative paths
     cfg = load_config(path)
     assert main(["plan", path, "--json"]) == 0
     plan = json.loads(capsys.readouterr().out)
+    if cfg.particles.init == "packed" and cfg.particles.positions_file.startswith("configs/"):
+        assert plan["initial_packing"].startswith(f"read from {cfg.particles.positions_file}")
     raw = tomllib.loads(Path(path).read_text())
     u0 = raw.get("boundary", {}).get("inflow_velocity", 0.0)
     if u0 > 0 and raw.get("particles", {}).get("count", 0) > 0 and "velocity_scale" not in raw.get("numerics", {}):
