@@ -243,14 +243,9 @@ def ratio_standard_error(num, den) -> tuple[float, float]:
     return standard_error((num - ratio * den) / den.mean())
 
 
-def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
-    """Time statistics of a bed run's diagnostics over ``t_start <= t <= t_end`` (``None``: to the
-    end), so that runs of different lengths compare over one window: mean, standard deviation and
-    standard error of the mean (with the effective number of independent samples,
-    :func:`standard_error`) of each of :data:`BED_SERIES`, the pressure drop and the mean vertical
-    gas–solid force per particle also as fractions of the bed's buoyant weight (``None`` without weight), and the period and rms
-    amplitude of the bed-height oscillation (:func:`dominant_period` and :func:`crossing_period` of
-    ``bed_height_mean``)."""
+def bed_series(run_path, *, t_start=0.0, t_end=None):
+    """``(config, t, series)``: a bed run's diagnostics :data:`BED_SERIES` over ``t_start <= t <= t_end``
+    (``None``: to the end)."""
     with open_run(run_path) as ds:
         if "bed_height_mean" not in ds:
             raise RunFileError(f"run file {str(run_path)!r}: has no bed diagnostics (not a particle run)")
@@ -260,8 +255,21 @@ def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
         if np.count_nonzero(sel) < 2:
             window = f"{t_start} <= t <= {t_end}" if t_end is not None else f"t >= {t_start}"
             raise RunFileError(f"run file {str(run_path)!r}: fewer than 2 diagnostics at {window} s (last t = {t[-1]:.4g} s)")
-        series = {k: ds[k].values[sel] for k in BED_SERIES if k in ds}
-        t = t[sel]
+        return cfg, t[sel], {k: ds[k].values[sel] for k in BED_SERIES if k in ds}
+
+
+def bed_statistics(run_path, *, t_start=0.0, t_end=None) -> dict:
+    """Time statistics of a bed run's diagnostics over ``t_start <= t <= t_end`` (``None``: to the
+    end), so that runs of different lengths compare over one window (:func:`series_statistics`)."""
+    return series_statistics(*bed_series(run_path, t_start=t_start, t_end=t_end))
+
+
+def series_statistics(cfg, t, series) -> dict:
+    """Mean, standard deviation and standard error of the mean (with the effective number of
+    independent samples, :func:`standard_error`) of each bed series, the pressure drop and the mean
+    vertical gas–solid force per particle also as fractions of the bed's buoyant weight (``None``
+    without weight), and the period and rms amplitude of the bed-height oscillation
+    (:func:`dominant_period` and :func:`crossing_period` of ``bed_height_mean``)."""
     pt = cfg.particles
     vp = math.pi * pt.diameter**3 / 6.0
     g = abs(pt.gravity[2])
@@ -347,8 +355,102 @@ def analyze(run_path, *, t_start=0.0, t_end=None, every=1, cell_diameters=3.0, c
     out = snapshot_dataset(recs, ds["time"].values[times], closures, filters, cfg, run=str(run_path),
                            cell_diameters=cell_diameters)
     ds.close()
+    _, bt, series = bed_series(run_path, t_start=t_start, t_end=t_end)
+    out = with_bed_series(out, cfg, bt, series)
     summary = summarize(out)
-    summary["bed"] = bed_statistics(run_path, t_start=t_start, t_end=t_end)
+    summary["bed"] = series_statistics(cfg, bt, series)
+    return out, summary
+
+
+def with_bed_series(a: xr.Dataset, cfg, t, series) -> xr.Dataset:
+    """``a`` with the bed diagnostics of its window (``<name>(diag_time)``) and the run's config (the
+    ``config`` attr, JSON): an analysis dataset then holds what its bed statistics need, and the
+    datasets of a run's segments join (:func:`join_analyses`)."""
+    a = a.assign({k: ("diag_time", np.asarray(v)) for k, v in series.items()})
+    a = a.assign_coords(diag_time=np.asarray(t))
+    a.attrs["config"] = json.dumps(cfg.to_dict())
+    return a
+
+
+# compact analysis datasets: the vertical components only (all the summary and calibration use), in
+# float32 with zlib; a run continued across machines keeps each segment's in the repository
+def compact(a: xr.Dataset) -> xr.Dataset:
+    return a.sel(xyz=["z"]) if "xyz" in a.dims else a
+
+
+def write_analysis(a: xr.Dataset, out, compact_file: bool = False) -> None:
+    """Write an analysis dataset to ``out`` (through a partial file, so an existing one is never left
+    half-written); ``compact_file``: :func:`compact`, the per-particle fields in float32 with zlib
+    (the bed series stay at full precision: they are small, and their means are compared closely)."""
+    out = Path(out)
+    tmp = out.with_name(out.name + ".partial")
+    enc = None
+    if compact_file:
+        a = compact(a)
+        enc = {k: {"dtype": "float32", "zlib": True, "complevel": 6, "shuffle": True}
+               for k, v in a.data_vars.items() if v.dtype.kind == "f" and v.dims != ("diag_time",)}
+    a.to_netcdf(tmp, engine="h5netcdf", encoding=enc)
+    tmp.replace(out)
+
+
+# keys that may differ between a run's segments (its length, output and name; the IB transfer's code)
+_SEGMENT_FREE = {("run", "steps"), ("run", "output"), ("run", "name"), ("ib", "transfer"), ("run", "devices"),
+                 ("run", "processes"), ("run", "shard_axis")}
+
+
+def join_analyses(paths, *, t_start=0.0, t_end=None) -> tuple[xr.Dataset, dict]:
+    """Join the analysis datasets of one run's consecutive segments (a run continued from start files,
+    :mod:`fluidbed_jax.starts`) into one over ``t_start <= t <= t_end``: ``(dataset, summary)``, the
+    summary as :func:`analyze`'s with ``joins`` (the times where one segment ends and the next
+    begins). The segments must share every config key that shapes the run and follow each other
+    without a gap: each begins at the time the one before ends (its start's time, recorded by both:
+    the earlier segment's record is kept, the later one's first, from the rebuilt gas, dropped)."""
+    segs = []
+    for p in paths:
+        a = xr.open_dataset(p, engine="h5netcdf").load()
+        if "config" not in a.attrs or "diag_time" not in a.dims:
+            raise RunFileError(f"analysis {str(p)!r}: has no bed series and config (written by fluidbed analyze of this version?)")
+        segs.append((float(a["diag_time"].values[0]), str(p), a))
+    if len(segs) < 2:
+        raise RunFileError("join: give the analysis datasets of two or more segments of one run")
+    segs.sort(key=lambda x: x[0])
+    base = json.loads(segs[0][2].attrs["config"])
+    cfg = load_config(base)
+    joins, parts = [], []
+    for k, (t0, p, a) in enumerate(segs):
+        conf = json.loads(a.attrs["config"])
+        for sec, vals in conf.items():
+            for key, val in vals.items():
+                if (sec, key) not in _SEGMENT_FREE and base.get(sec, {}).get(key) != val:
+                    raise RunFileError(f"join: {str(p)!r} has {sec}.{key} = {val!r}, {segs[0][1]!r} {base.get(sec, {}).get(key)!r}")
+        if k:
+            prev_end = float(parts[-1]["diag_time"].values[-1])
+            dt = cfg.run.dt * cfg.run.chunk
+            if abs(t0 - prev_end) > 0.5 * dt:
+                raise RunFileError(f"join: {str(p)!r} begins at t = {t0:.6g} s, the segment before ends at {prev_end:.6g} s "
+                                   "(segments must follow each other: each from the start file of the one before)")
+            joins.append(t0)
+            a = a.isel(diag_time=slice(1, None))
+            a = a.sel(time=a["time"].values[a["time"].values > prev_end + 0.5 * dt]) if a.sizes["time"] else a
+        parts.append(a)
+    bed_names = [k for k in BED_SERIES if k in parts[0]]
+    snaps = xr.concat([a.drop_vars(bed_names + ["diag_time"]) for a in parts], dim="time")
+    t = np.concatenate([a["diag_time"].values for a in parts])
+    ser = {k: np.concatenate([a[k].values for a in parts]) for k in bed_names}
+    hi = np.inf if t_end is None else t_end
+    tsel = (t >= t_start) & (t <= hi)
+    ssel = (snaps["time"].values >= t_start) & (snaps["time"].values <= hi)
+    if np.count_nonzero(tsel) < 2 or not np.any(ssel):
+        raise RunFileError(f"join: the joined segments have too few records in t = {t_start}..{t_end} s")
+    snaps = snaps.isel(time=np.flatnonzero(ssel))
+    snaps.attrs = dict(parts[0].attrs)
+    snaps.attrs["run"] = json.dumps([p for _, p, _ in segs])
+    out = with_bed_series(snaps, cfg, t[tsel], {k: v[tsel] for k, v in ser.items()})
+    out.attrs["joins"] = json.dumps(joins)
+    summary = summarize(out)
+    summary["bed"] = series_statistics(cfg, t[tsel], {k: v[tsel] for k, v in ser.items()})
+    summary["joins"] = joins
+    summary["segments"] = [p for _, p, _ in segs]
     return out, summary
 
 

@@ -7,7 +7,10 @@
                          [--checkpoints C] [--json]
     fluidbed validate CASE [--option value ...] [--json]
     fluidbed xdmf RUN.h5
+    fluidbed export-start RUN.h5 --out START.npz [--coarsen C] [--json]
     fluidbed sweep CONFIG --set KEY=V1,V2,... [--set ...] [--steps N] [--every K] [--out PATH] [--overwrite] [--json]
+    fluidbed analyze RUN.h5 [--out PATH] [--t-start T] [--t-end T] [--every K] [--compact] [--json]
+    fluidbed join A.nc B.nc ... --out PATH [--t-start T] [--t-end T] [--compact] [--json]
     fluidbed calibrate ANALYSIS.nc [--closure NAME] [--filter exact|gaussian] [--json]
 
 
@@ -322,7 +325,7 @@ def plan_dict(cfg) -> dict:
 
 
 def _cmd_analyze(args) -> int:
-    from .analysis import analyze, plot_analysis
+    from .analysis import analyze, plot_analysis, write_analysis
     from .io import RunFileError
 
     out = Path(args.out) if args.out else Path(args.run).with_name(Path(args.run).stem + "_analysis.nc")
@@ -338,28 +341,72 @@ def _cmd_analyze(args) -> int:
                               cell_diameters=args.cell_diameters)
     except RunFileError as exc:
         return _fail(str(exc))
-    tmp = out.with_name(out.name + ".partial")
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    tmp.replace(out)
+    write_analysis(ds, out, compact_file=args.compact)
     figs = plot_analysis(ds, args.run, out.parent, t_start=args.t_start)
     summary["output"] = str(out)
     summary["figures"] = [str(p) for p in figs]
+    _print_analysis(args, summary, f"a-priori test of {args.run}")
+    return 0
+
+
+def _print_analysis(args, summary, title) -> None:
+    """The a-priori summary of :func:`analysis.analyze` (or of a join): one JSON object with ``--json``."""
     if args.json:
         print(json.dumps(json_safe(summary)))
+        return
+    print(f"{title}: {summary['snapshots']} snapshots x {summary['particles']} particles, "
+          f"coarse cells {summary['coarse_cells']}")
+    print(_bed_line(summary["bed"]))
+    eps = ", ".join(f"{k} {v:.3f}" for k, v in summary["mean_porosity"].items())
+    print(f"  particle-averaged local porosity: {eps}; <pressure force>/weight {_num(summary['pressure_force_over_weight'], '.3f')}, "
+          f"<F_DNS,z>/weight {_num(summary['F_dns_over_weight'], '.3f')}")
+    print(f"  {'closure/filter':>24}  eq1_total (paper) +- standard error   drag  model_a  homogeneous-equilibrium prediction")
+    for key, r in summary["ratio"].items():
+        q = r["per_particle_quartiles"]
+        print(f"  {key:>24}: {r['eq1_total']:8.3f} +- {_num(r['eq1_total_sem'], '.3f'):>5}            {r['drag']:6.3f}  {r['model_a']:6.3f}  "
+              f"{_num(r['equilibrium_prediction'], '.3f')} at <eps> = {r['mean_porosity']:.3f}"
+              f"   (eq1 per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")
+    if summary.get("joins"):
+        print(f"  joined {len(summary['segments'])} segments at t = {', '.join(f'{t:.4g}' for t in summary['joins'])} s")
+    print(f"  wrote {summary['output']}" + (f" and {', '.join(summary['figures'])}" if summary.get("figures") else ""))
+
+
+def _cmd_join(args) -> int:
+    from .analysis import join_analyses, write_analysis
+    from .io import RunFileError
+
+    out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        return _fail(f"output {str(out)!r} exists: choose another --out or pass --overwrite")
+    for p in args.analyses:
+        if not Path(p).is_file():
+            return _fail(f"analysis {p!r}: not found (make it with: fluidbed analyze RUN.h5)")
+    try:
+        ds, summary = join_analyses(args.analyses, t_start=args.t_start, t_end=args.t_end)
+    except (RunFileError, OSError, ValueError) as exc:
+        return _fail(str(exc))
+    write_analysis(ds, out, compact_file=args.compact)
+    summary["output"] = str(out)
+    _print_analysis(args, summary, f"a-priori test of {len(args.analyses)} joined segments")
+    return 0
+
+
+def _cmd_export_start(args) -> int:
+    from .io import RunFileError
+    from .starts import write_start
+
+    if not Path(args.run).is_file():
+        return _fail(f"run file {args.run!r}: not found")
+    try:
+        info = write_start(args.run, args.out, coarsen=args.coarsen)
+    except RunFileError as exc:
+        return _fail(str(exc))
+    if args.json:
+        print(json.dumps(info))
     else:
-        print(f"a-priori test of {args.run}: {summary['snapshots']} snapshots x {summary['particles']} particles, "
-              f"coarse cells {summary['coarse_cells']}")
-        print(_bed_line(summary["bed"]))
-        eps = ", ".join(f"{k} {v:.3f}" for k, v in summary["mean_porosity"].items())
-        print(f"  particle-averaged local porosity: {eps}; <pressure force>/weight {_num(summary['pressure_force_over_weight'], '.3f')}, "
-              f"<F_DNS,z>/weight {_num(summary['F_dns_over_weight'], '.3f')}")
-        print(f"  {'closure/filter':>24}  eq1_total (paper) +- standard error   drag  model_a  homogeneous-equilibrium prediction")
-        for key, r in summary["ratio"].items():
-            q = r["per_particle_quartiles"]
-            print(f"  {key:>24}: {r['eq1_total']:8.3f} +- {_num(r['eq1_total_sem'], '.3f'):>5}            {r['drag']:6.3f}  {r['model_a']:6.3f}  "
-                  f"{_num(r['equilibrium_prediction'], '.3f')} at <eps> = {r['mean_porosity']:.3f}"
-                  f"   (eq1 per particle quartiles {q[0]:.2f} {q[1]:.2f} {q[2]:.2f})")
-        print(f"  wrote {out} and {', '.join(summary['figures'])}")
+        print(f"wrote {info['path']}: step {info['step']}, t = {info['time']:.6g} s, gas coarsened {info['coarsen']}x "
+              f"(float16), spheres exact, {info['bytes'] / 1e6:.2f} MB; continue with "
+              f"fluidbed run CONFIG --restart {info['path']} --out NEW.h5")
     return 0
 
 
@@ -499,7 +546,9 @@ def build_parser():
     r = sub.add_parser("run", help="run a config")
     r.add_argument("config")
     r.add_argument("--out", default=None, help="output .h5 (default: run.output or runs/<name>.h5)")
-    r.add_argument("--restart", default=None, help="continue from this run file's checkpoint")
+    r.add_argument("--restart", default=None,
+                   help="continue from this run file's checkpoint (appended to unless --out names another file), "
+                        "or from a start file (.npz of fluidbed export-start) into a new run file")
     r.add_argument("--overwrite", action="store_true", help="replace an existing output file")
     r.add_argument("--no-progress", action="store_true")
     r.add_argument("--log", action="store_true",
@@ -526,6 +575,16 @@ def build_parser():
     a.add_argument("--cell-diameters", type=float, default=3.0, help="DEM cell size in particle diameters (paper: ~3)")
     a.add_argument("--overwrite", action="store_true")
     a.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    a.add_argument("--compact", action="store_true",
+                   help="write the vertical components only, in float32 (what the summary, calibrate and join use; ~6x smaller)")
+    j = sub.add_parser("join", help="join the analysis datasets of a run's consecutive segments (runs from start files)")
+    j.add_argument("analyses", nargs="+", help="analysis datasets of fluidbed analyze, one per segment")
+    j.add_argument("--out", required=True, help="the joined dataset")
+    j.add_argument("--t-start", type=float, default=0.0, help="skip records before this time (s): the start-up")
+    j.add_argument("--t-end", type=float, default=None, help="skip records after this time (s)")
+    j.add_argument("--overwrite", action="store_true")
+    j.add_argument("--compact", action="store_true", help="write the joined dataset compact (see analyze --compact)")
+    j.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     k = sub.add_parser("calibrate", help="fit a correction exp(a0 + a1 (1 - eps) + a2 T*) to a closure on fluidbed analyze's dataset")
     k.add_argument("analysis", help="the analysis dataset (RUN_analysis.nc) of fluidbed analyze")
     k.add_argument("--closure", default="beetstra", help="the closure to correct (default beetstra)")
@@ -555,6 +614,12 @@ def build_parser():
     w.add_argument("--distributed", action="store_true",
                    help="one of several processes started by a cluster launcher: the members are split over them")
     w.add_argument("--share", default=None, help=argparse.SUPPRESS)  # I/N: one of the local processes of --processes N
+    e = sub.add_parser("export-start", help="keep a run's last checkpoint as a small start file: the spheres exactly, "
+                                            "the gas on a coarser grid (fluidbed_jax.starts)")
+    e.add_argument("run", help="run file (.h5)")
+    e.add_argument("--out", required=True, help="the start file (.npz); never overwritten")
+    e.add_argument("--coarsen", type=int, default=2, help="the gas grid's coarsening factor (divides every cell count; default 2)")
+    e.add_argument("--json", action="store_true")
     x = sub.add_parser("xdmf", help="(re)write RUN.xmf and RUN_mesh.h5 for ParaView, e.g. after a run was stopped")
     x.add_argument("run", help="run file (.h5)")
     v = sub.add_parser("validate", help="run a named validation case")
@@ -613,6 +678,10 @@ def _command(args) -> int:
         return _cmd_sensitivity(args)
     if args.command == "xdmf":
         return _cmd_xdmf(args)
+    if args.command == "join":
+        return _cmd_join(args)
+    if args.command == "export-start":
+        return _cmd_export_start(args)
     if args.command == "sweep":
         return _cmd_sweep(args)
     if args.command == "calibrate":

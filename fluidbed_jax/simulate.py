@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import distributed, guards, io, parts
+from . import distributed, guards, io, parts, starts
 from .config import CFL_CEILING, STORED_ABSENT, Config, ConfigAdvisory, advisories, load_config
 from .driver import final
 from .models import key_path_names, state_from_checkpoint
@@ -276,6 +276,7 @@ class RunStart:
     path: Path
     time_origin: float
     segment: int | None = None  # the run file's part-file segment (several processes: fluidbed_jax.parts)
+    fresh: bool = True  # a new run file (a new run, or one from a start file): its first state is recorded
 
 
 def start_run(config, restart=None, *, out=None, overwrite: bool = False, params=None) -> RunStart:
@@ -288,7 +289,18 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
     if out is not None and Path(out).suffix not in (".h5", ".nc"):
         raise io.RunFileError(f"output {str(out)!r}: must end with .h5 or .nc")
     main = distributed.is_main()  # process 0 writes the run file (several processes: fluidbed_jax.distributed)
-    if restart is not None:
+    fresh = restart is None or starts.is_start_file(restart)  # a new run file is created
+    if restart is not None and fresh:  # a start file (fluidbed_jax.starts): its state, into a new run file
+        arrays, stored, attrs, dropped = starts.read_start(restart)
+        _check_restart_compatible(cfg, stored)
+        scene, state = _restart_state(cfg, arrays, attrs, dropped)
+        origin, old_dt = _clock_origin(cfg, stored, attrs, state)
+        path = Path(out) if out is not None else default_output(cfg)
+        if path.exists() and not overwrite:
+            raise io.RunFileError(f"output {str(path)!r} exists: choose another --out or pass --overwrite "
+                                  f"(a run from a start file writes a new run file)")
+        io.check_output_dir(path)
+    elif restart is not None:
         arrays, stored, attrs = io.read_checkpoint(restart, with_attrs=True)
         _check_restart_compatible(cfg, stored)
         scene, state = _restart_state(cfg, arrays, attrs)
@@ -309,7 +321,7 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
         params = params_from_config(cfg, scene)
     if origin != 0.0:
         params = with_time_origin(params, origin, scene)
-    if restart is None and main:
+    if fresh and main:
         if overwrite and path.exists():
             for part in parts.part_files(path):
                 part.unlink()
@@ -330,10 +342,10 @@ def start_run(config, restart=None, *, out=None, overwrite: bool = False, params
             "as if the step had not changed (first order for that one step), and the contact duration "
             "(collisions.contact_substeps * dt / substeps) and stiffness follow the new step, for contacts in progress too",
             RuntimeWarning, stacklevel=3)
-    if restart is not None and main:
+    if not fresh and main:
         io.update_config(path, cfg.to_dict())  # the config in effect from here on (the earlier ones kept)
         io.drop_records_after(path, start_step)  # a chunk recorded but not checkpointed (a kill in between)
-    return RunStart(cfg, scene, state, params, path, origin, _segment(scene, path))
+    return RunStart(cfg, scene, state, params, path, origin, _segment(scene, path), fresh)
 
 
 def _initial_state_once(cfg: Config, scene: Scene):
@@ -390,8 +402,8 @@ def run(
     recorder = Recorder(st.path, cfg.run.snapshot_every, cfg.run.dt, st.time_origin, segment=st.segment)
     start_step = int(clock(state)[1])
     diags = _diagnostics_of(scene, state, params)
-    if restart is None:
-        recorder.record(scene, state, 0, total == 0, diags)
+    if st.fresh:  # the first state (a start file's too) with a snapshot
+        recorder.record(scene, state, 0, start_step >= total, diags)
     bar = _Progress(total, start_step, progress)
     logger = _Log(log, total, cfg.run.snapshot_every)
     t0 = _time.perf_counter()
@@ -480,11 +492,13 @@ def _restart_scene(cfg: Config, arrays: dict, attrs: dict) -> Scene:
     return scene
 
 
-def _restart_state(cfg: Config, arrays: dict, attrs: dict):
+def _restart_state(cfg: Config, arrays: dict, attrs: dict, dropped: tuple = ()):
+    """``(scene, state)`` from checkpoint ``arrays``; the fields a checkpoint's format lacks and those
+    in ``dropped`` (a start file's, :data:`starts.DROPPED_FIELDS`) start as in a new run."""
     fmt = attrs.get("checkpoint_format", io.CHECKPOINT_FORMAT)
     arrays = _add_sieve_walls(cfg, stable_checkpoint(scene_model(cfg), arrays, fmt))
     scene = _restart_scene(cfg, arrays, attrs)
-    added = io.fields_added_since(fmt)
+    added = io.fields_added_since(fmt) + tuple(dropped)
     return scene, state_from_checkpoint(scene.model, arrays, _template(cfg, scene, arrays), added, error=io.RunFileError)
 
 
