@@ -538,6 +538,34 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"error: {message} (see '{self.prog} --help')\n")
 
 
+def _add_analysis_parsers(sub) -> None:
+    """The subcommands that read run files' results: analyze, join, calibrate."""
+    a = sub.add_parser("analyze", help="a-priori test of DEM drag closures against a bed run's DNS forces")
+    a.add_argument("run", help="run file (.h5) of a fluidized-bed run")
+    a.add_argument("--out", help="output dataset (default RUN_analysis.nc)")
+    a.add_argument("--t-start", type=float, default=0.0, help="skip snapshots before this time (s): the start-up")
+    a.add_argument("--t-end", type=float, default=None, help="skip snapshots after this time (s); default: to the run's end")
+    a.add_argument("--every", type=int, default=1, help="use every k-th snapshot")
+    a.add_argument("--cell-diameters", type=float, default=3.0, help="DEM cell size in particle diameters (paper: ~3)")
+    a.add_argument("--overwrite", action="store_true")
+    a.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    a.add_argument("--compact", action="store_true",
+                   help="write the vertical components only, in float32 (what the summary, calibrate and join use; ~6x smaller)")
+    j = sub.add_parser("join", help="join the analysis datasets of a run's consecutive segments (runs from start files)")
+    j.add_argument("analyses", nargs="+", help="analysis datasets of fluidbed analyze, one per segment")
+    j.add_argument("--out", required=True, help="the joined dataset")
+    j.add_argument("--t-start", type=float, default=0.0, help="skip records before this time (s): the start-up")
+    j.add_argument("--t-end", type=float, default=None, help="skip records after this time (s)")
+    j.add_argument("--overwrite", action="store_true")
+    j.add_argument("--compact", action="store_true", help="write the joined dataset compact (see analyze --compact)")
+    j.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    k = sub.add_parser("calibrate", help="fit a correction exp(a0 + a1 (1 - eps) + a2 T*) to a closure on fluidbed analyze's dataset")
+    k.add_argument("analysis", help="the analysis dataset (RUN_analysis.nc) of fluidbed analyze")
+    k.add_argument("--closure", default="beetstra", help="the closure to correct (default beetstra)")
+    k.add_argument("--filter", default="exact", help="the porosity filter of the analysis (exact or gaussian)")
+    k.add_argument("--json", action="store_true", help="print the fits as one JSON object")
+
+
 def build_parser():
     from .cases import CASES
 
@@ -566,30 +594,7 @@ def build_parser():
     pl = sub.add_parser("plan", help="grid, steps, memory and stability numbers, without running")
     pl.add_argument("config")
     pl.add_argument("--json", action="store_true")
-    a = sub.add_parser("analyze", help="a-priori test of DEM drag closures against a bed run's DNS forces")
-    a.add_argument("run", help="run file (.h5) of a fluidized-bed run")
-    a.add_argument("--out", help="output dataset (default RUN_analysis.nc)")
-    a.add_argument("--t-start", type=float, default=0.0, help="skip snapshots before this time (s): the start-up")
-    a.add_argument("--t-end", type=float, default=None, help="skip snapshots after this time (s); default: to the run's end")
-    a.add_argument("--every", type=int, default=1, help="use every k-th snapshot")
-    a.add_argument("--cell-diameters", type=float, default=3.0, help="DEM cell size in particle diameters (paper: ~3)")
-    a.add_argument("--overwrite", action="store_true")
-    a.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    a.add_argument("--compact", action="store_true",
-                   help="write the vertical components only, in float32 (what the summary, calibrate and join use; ~6x smaller)")
-    j = sub.add_parser("join", help="join the analysis datasets of a run's consecutive segments (runs from start files)")
-    j.add_argument("analyses", nargs="+", help="analysis datasets of fluidbed analyze, one per segment")
-    j.add_argument("--out", required=True, help="the joined dataset")
-    j.add_argument("--t-start", type=float, default=0.0, help="skip records before this time (s): the start-up")
-    j.add_argument("--t-end", type=float, default=None, help="skip records after this time (s)")
-    j.add_argument("--overwrite", action="store_true")
-    j.add_argument("--compact", action="store_true", help="write the joined dataset compact (see analyze --compact)")
-    j.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    k = sub.add_parser("calibrate", help="fit a correction exp(a0 + a1 (1 - eps) + a2 T*) to a closure on fluidbed analyze's dataset")
-    k.add_argument("analysis", help="the analysis dataset (RUN_analysis.nc) of fluidbed analyze")
-    k.add_argument("--closure", default="beetstra", help="the closure to correct (default beetstra)")
-    k.add_argument("--filter", default="exact", help="the porosity filter of the analysis (exact or gaussian)")
-    k.add_argument("--json", action="store_true", help="print the fits as one JSON object")
+    _add_analysis_parsers(sub)
     s = sub.add_parser("sensitivity", help="gradient of a time-averaged diagnostic with respect to config keys")
     s.add_argument("config")
     s.add_argument("--objective", required=True, help="a diagnostic of the run file (e.g. kinetic_energy, bed_height_mean)")

@@ -274,14 +274,22 @@ def read_checkpoint(path: Path, with_attrs: bool = False):
     path = Path(path)
     if not path.is_file():
         raise RunFileError(f"restart file {str(path)!r}: not found")
+    deadline = time.monotonic() + 60.0  # a run in progress holds the file's lock while it writes a chunk
     try:
-        with h5netcdf.File(path, "r") as f:
-            if "checkpoint" not in f.groups:
-                raise RunFileError(f"restart file {str(path)!r}: holds no checkpoint (no chunk finished)")
-            g = f.groups["checkpoint"]
-            arrays = {k: np.asarray(v[...]) for k, v in g.variables.items()}
-            config = json.loads(f.attrs["config"])
-            attrs = {k: g.attrs[k] for k in g.attrs}
+        while True:
+            try:
+                with h5netcdf.File(path, "r") as f:
+                    if "checkpoint" not in f.groups:
+                        raise RunFileError(f"restart file {str(path)!r}: holds no checkpoint (no chunk finished)")
+                    g = f.groups["checkpoint"]
+                    arrays = {k: np.asarray(v[...]) for k, v in g.variables.items()}
+                    config = json.loads(f.attrs["config"])
+                    attrs = {k: g.attrs[k] for k in g.attrs}
+                break
+            except OSError as exc:
+                if not (_locked(exc) and time.monotonic() < deadline):
+                    raise
+                time.sleep(0.5)
         if "parts" in attrs:  # written by several processes: the split fields are in the part files
             from .parts import read_part_checkpoint
 
