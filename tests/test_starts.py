@@ -1,5 +1,7 @@
 """Start files (fluidbed_jax.starts): the coarse gas's exact properties, and a run continued from one."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -172,3 +174,19 @@ def test_joined_segments_equal_the_whole_run(runs, tmp_path, capsys):
     assert main(["join", str(tmp_path / "a.nc"), str(tmp_path / "b.nc"), "--out", str(tmp_path / "j.nc")]) == 0
     assert "joined 2 segments at t = " in capsys.readouterr().out
     assert main(["join", str(tmp_path / "a.nc"), str(tmp_path / "b.nc"), "--out", str(tmp_path / "j.nc")]) == 2
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "configs" / "starts").glob("*.npz")), ids=lambda p: p.name)
+def test_kept_start_files_continue_their_configs(path):
+    """Each start file kept in configs/starts/ (``<config name>_t<time>.npz``) reads, rebuilds its gas
+    on its config's grid, and is a state that config may continue (the restart rules of --restart)."""
+    from fluidbed_jax.simulate import _check_restart_compatible
+
+    cfg = fb.load_config(path.parents[1] / f"{path.stem.rsplit('_t', 1)[0]}.toml")
+    arrays, stored, attrs, dropped = starts.read_start(path)
+    _check_restart_compatible(cfg, stored)
+    nx, ny, nz = cfg.domain.cells
+    assert arrays["u"].shape == (nx + 1, ny, nz) and arrays["w"].shape == (nx, ny, nz + 1)
+    assert arrays["sphere_position"].shape == (cfg.particles.count, 3)
+    assert float(arrays["time"]) == pytest.approx(float(path.stem.rsplit("_t", 1)[1]), abs=1e-6)
+    assert dropped == starts.DROPPED_FIELDS
