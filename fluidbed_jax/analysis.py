@@ -243,6 +243,15 @@ def ratio_standard_error(num, den) -> tuple[float, float]:
     return standard_error((num - ratio * den) / den.mean())
 
 
+def in_window(t, t_start=0.0, t_end=None):
+    """Mask of the times ``t_start <= t <= t_end`` (``None``: no upper bound). Record times are stored
+    in float32 in analysis datasets (``--compact``), so an edge admits a record within a few float32
+    ulps of it: ``0.3`` keeps the record written as ``0.29999998``."""
+    t = np.asarray(t, float)
+    tol = 4 * np.finfo(np.float32).eps * max(abs(t_start), abs(t_end or 0.0), 1e-30)
+    return (t >= t_start - tol) & (t <= (np.inf if t_end is None else t_end + tol))
+
+
 def bed_series(run_path, *, t_start=0.0, t_end=None):
     """``(config, t, series)``: a bed run's diagnostics :data:`BED_SERIES` over ``t_start <= t <= t_end``
     (``None``: to the end)."""
@@ -251,7 +260,7 @@ def bed_series(run_path, *, t_start=0.0, t_end=None):
             raise RunFileError(f"run file {str(run_path)!r}: has no bed diagnostics (not a particle run)")
         cfg = load_config(run_config(ds))
         t = ds["diag_time"].values
-        sel = (t >= t_start) & (t <= (np.inf if t_end is None else t_end))
+        sel = in_window(t, t_start, t_end)
         if np.count_nonzero(sel) < 2:
             window = f"{t_start} <= t <= {t_end}" if t_end is not None else f"t >= {t_start}"
             raise RunFileError(f"run file {str(run_path)!r}: fewer than 2 diagnostics at {window} s (last t = {t[-1]:.4g} s)")
@@ -338,7 +347,7 @@ def analyze(run_path, *, t_start=0.0, t_end=None, every=1, cell_diameters=3.0, c
         raise RunFileError(f"run file {str(run_path)!r}: not a fluidized-bed run (needs fields and particle forces)")
     cfg = load_config(run_config(ds))
     t = ds["time"].values
-    times = np.flatnonzero((t >= t_start) & (t <= (np.inf if t_end is None else t_end)))[::every]
+    times = np.flatnonzero(in_window(t, t_start, t_end))[::every]
     times = [i for i in times if ds["step"].values[i] > 0]  # the initial state has no force yet
     if not times:
         window = f"in {t_start} <= t <= {t_end} s" if t_end is not None else f"after t = {t_start} s"
@@ -393,9 +402,10 @@ def write_analysis(a: xr.Dataset, out, compact_file: bool = False) -> None:
     tmp.replace(out)
 
 
-# keys that may differ between a run's segments (its length, output and name; the IB transfer's code)
+# keys that may differ between a run's segments (its length, output and name; the IB transfer's code; the time
+# step, changed by a restart as after a CFL stop)
 _SEGMENT_FREE = {("run", "steps"), ("run", "output"), ("run", "name"), ("ib", "transfer"), ("run", "devices"),
-                 ("run", "processes"), ("run", "shard_axis")}
+                 ("run", "processes"), ("run", "shard_axis"), ("run", "dt")}
 
 
 def join_analyses(paths, *, t_start=0.0, t_end=None) -> tuple[xr.Dataset, dict]:
@@ -425,7 +435,7 @@ def join_analyses(paths, *, t_start=0.0, t_end=None) -> tuple[xr.Dataset, dict]:
                     raise RunFileError(f"join: {str(p)!r} has {sec}.{key} = {val!r}, {segs[0][1]!r} {base.get(sec, {}).get(key)!r}")
         if k:
             prev_end = float(parts[-1]["diag_time"].values[-1])
-            dt = cfg.run.dt * cfg.run.chunk
+            dt = min(conf["run"]["dt"], json.loads(segs[k - 1][2].attrs["config"])["run"]["dt"]) * cfg.run.chunk
             if abs(t0 - prev_end) > 0.5 * dt:
                 raise RunFileError(f"join: {str(p)!r} begins at t = {t0:.6g} s, the segment before ends at {prev_end:.6g} s "
                                    "(segments must follow each other: each from the start file of the one before)")
@@ -437,9 +447,8 @@ def join_analyses(paths, *, t_start=0.0, t_end=None) -> tuple[xr.Dataset, dict]:
     snaps = xr.concat([a.drop_vars(bed_names + ["diag_time"]) for a in parts], dim="time")
     t = np.concatenate([a["diag_time"].values for a in parts])
     ser = {k: np.concatenate([a[k].values for a in parts]) for k in bed_names}
-    hi = np.inf if t_end is None else t_end
-    tsel = (t >= t_start) & (t <= hi)
-    ssel = (snaps["time"].values >= t_start) & (snaps["time"].values <= hi)
+    tsel = in_window(t, t_start, t_end)
+    ssel = in_window(snaps["time"].values, t_start, t_end)
     if np.count_nonzero(tsel) < 2 or not np.any(ssel):
         raise RunFileError(f"join: the joined segments have too few records in t = {t_start}..{t_end} s")
     snaps = snaps.isel(time=np.flatnonzero(ssel))

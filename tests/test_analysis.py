@@ -341,3 +341,16 @@ def test_xdmf_command_rewrites_the_sidecar_and_refuses_a_foreign_file(tiny_run, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "not a fluidbed run file" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_window_edges_admit_float32_record_times():
+    """A compact analysis stores record times in float32: ``step * dt`` at step 40 000 of 7.5e-6 s
+    reads 0.29999998. A window edge at 0.3 keeps that record; one time step beyond an edge stays out."""
+    from fluidbed_jax.analysis import in_window
+
+    t = (np.float32([38000, 40000, 42000]) * np.float32(7.5e-6)).astype(float)
+    assert t[1] < 0.3
+    assert in_window(t, 0.3).tolist() == [False, True, True]
+    assert in_window(t, 0.0, 0.3).tolist() == [True, True, False]
+    assert in_window(t, 0.285, 0.315).all()
+    assert not in_window(np.array([0.3 - 7.5e-6]), 0.3)[0] and not in_window(np.array([0.3 + 7.5e-6]), 0.0, 0.3)[0]
